@@ -1,0 +1,34 @@
+<!-- Shared surroundings: physics options, rendering settings, lights, floor, the table that
+     carries the target, and the paper's world frame o. -->
+<mujoco model="world">
+  <option timestep="0.002" integrator="implicitfast"/>
+  <statistic extent="2" center="0.2 0 0"/>
+  <visual>
+    <!-- znear = 0.005 * extent = 1 cm, so the camera housing never clips the view. -->
+    <map znear="0.005" zfar="20"/>
+    <!-- No multisampling: 3-4x faster off-screen and no change in centroid accuracy (DESIGN.md). -->
+    <quality offsamples="0" shadowsize="0"/>
+    <global offwidth="1280" offheight="960"/>
+    <headlight ambient="0.45 0.45 0.45" diffuse="0.3 0.3 0.3" specular="0 0 0"/>
+  </visual>
+
+  <asset>
+    <texture name="floor_grid" type="2d" builtin="checker" rgb1="0.32 0.34 0.36" rgb2="0.28 0.30 0.32" width="256" height="256"/>
+    <material name="floor" texture="floor_grid" texrepeat="8 8"/>
+    <material name="table" rgba="0.55 0.45 0.35 1"/>
+    <material name="pedestal" rgba="0.25 0.25 0.28 1"/>
+  </asset>
+
+  <worldbody>
+    <!-- Lights without shadows: the arm must not cast a shadow on the target. -->
+    <light name="key_light" directional="true" pos="0.3 0 3" dir="0 0 -1" diffuse="0.5 0.5 0.5" castshadow="false"/>
+    <light name="fill_light" directional="true" pos="-1 -1 2" dir="0.4 0.4 -1" diffuse="0.15 0.15 0.15" castshadow="false"/>
+    <geom name="floor" type="plane" size="3 3 0.05" pos="0 0 -0.9" material="floor" contype="0" conaffinity="0"/>
+    <geom name="pedestal" type="cylinder" size="0.08 0.45" pos="0 0 -0.45" material="pedestal" contype="0" conaffinity="0"/>
+    <geom name="table" type="box" size="0.46 0.46 0.215" pos="0.45 0.0 -0.6955" material="table" contype="0" conaffinity="0"/>
+    <!-- The paper's world frame o (Tables 1-2): z_o points down at the table so that a camera at
+         roll = pitch = yaw = 0 looks at the target, x_o = x_w, y_o = -y_w. The target plane lies at
+         z_o = 0.5 m, so the Table 1/2 desired pose (z_o = 0) sees it from 0.5 m. -->
+    <site name="paper_world" pos="-0.35 -0.6 0.03" quat="0 1 0 0" size="0.02" group="4"/>
+  </worldbody>
+</mujoco>

@@ -1,0 +1,104 @@
+"""Arm kinematics with Pinocchio: forward kinematics, Jacobian and inverse kinematics of the
+camera optical frame.
+
+Pinocchio reads the same MJCF as MuJoCo (models/ur5_arm.xml); it keeps MJCF sites as frames, so
+the `optical_frame` site is a Pinocchio frame. Joint order equals MuJoCo's qpos order.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from vsrl.sim import assets
+
+OPTICAL_FRAME = "optical_frame"
+
+
+@dataclass(frozen=True)
+class IKResult:
+    q: np.ndarray
+    converged: bool
+    iterations: int
+    position_error_m: float
+    orientation_error_rad: float
+
+
+class ArmKinematics:
+    """Kinematic model of the UR5 up to the optical frame c, in the MuJoCo world frame w."""
+
+    def __init__(self, frame: str = OPTICAL_FRAME):
+        xml = assets.flattened_arm_xml()
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "ur5_arm_flat.xml"
+            path.write_text(xml)
+            self.model = pin.buildModelFromMJCF(str(path))
+        self.data = self.model.createData()
+        if not self.model.existFrame(frame):
+            raise assets.AssetError(f"frame {frame!r} missing from the arm model")
+        self.frame_id = self.model.getFrameId(frame)
+        self.nq = self.model.nq
+        self.lower = self.model.lowerPositionLimit.copy()
+        self.upper = self.model.upperPositionLimit.copy()
+        self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
+
+    def forward(self, q: np.ndarray) -> np.ndarray:
+        """wMc (4x4) of the optical frame at joint positions q (rad)."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        return np.asarray(self.data.oMf[self.frame_id].homogeneous)
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """(6, nq) Jacobian mapping qdot to the optical frame's twist [v; w] expressed in c."""
+        q = np.asarray(q, dtype=float)
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        return pin.getFrameJacobian(self.model, self.data, self.frame_id, pin.LOCAL).copy()
+
+    def joint_origins(self, q: np.ndarray) -> np.ndarray:
+        """(nq + 1, 3) world positions of the joint origins and the optical frame (drawing)."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        pts = [self.data.oMi[i].translation for i in range(1, self.model.njoints)]
+        pts.append(self.data.oMf[self.frame_id].translation)
+        return np.array(pts)
+
+    def inverse(self, wMc_target: np.ndarray, q_seed: np.ndarray, *, stages: int = 20,
+                **kwargs) -> IKResult:
+        """IK by continuation: the target is approached from the seed's own pose in `stages`
+        steps along the SE(3) geodesic, so the solution stays on the seed's branch (elbow up,
+        wrist down: pass the scene's home keyframe) instead of jumping to a distant one."""
+        q = np.asarray(q_seed, dtype=float).copy()
+        oMstart = pin.SE3(self.forward(q))
+        oMtarget = pin.SE3(wMc_target[:3, :3].copy(), wMc_target[:3, 3].copy())
+        delta = pin.log6(oMstart.actInv(oMtarget))
+        result = None
+        for k in range(1, stages + 1):
+            oMk = oMstart * pin.exp6(delta * (k / stages))
+            result = self._solve(oMk.homogeneous, q, **kwargs)
+            q = result.q
+        return result
+
+    def _solve(self, wMc_target: np.ndarray, q_seed: np.ndarray, *, tol_m: float = 1e-10,
+               tol_rad: float = 1e-10, max_iterations: int = 200, damping: float = 1e-8) -> IKResult:
+        """Damped least-squares IK on SE(3) (Pinocchio's log6 error), from q_seed."""
+        oMdes = pin.SE3(wMc_target[:3, :3].copy(), wMc_target[:3, 3].copy())
+        q = np.asarray(q_seed, dtype=float).copy()
+        err = np.full(6, np.inf)
+        for it in range(1, max_iterations + 1):
+            pin.framesForwardKinematics(self.model, self.data, q)
+            cMdes = self.data.oMf[self.frame_id].actInv(oMdes)
+            err = pin.log6(cMdes).vector
+            if np.linalg.norm(err[:3]) < tol_m and np.linalg.norm(err[3:]) < tol_rad:
+                break
+            J = self.jacobian(q)
+            J = -pin.Jlog6(cMdes.inverse()) @ J
+            dq = -J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+            q = pin.integrate(self.model, q, dq)
+        pos, rot = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+        ok = bool(pos < max(tol_m, 1e-8) and rot < max(tol_rad, 1e-8)
+                  and np.all(q >= self.lower) and np.all(q <= self.upper))
+        return IKResult(q=q, converged=ok, iterations=it, position_error_m=pos,
+                        orientation_error_rad=rot)

@@ -1,0 +1,131 @@
+"""The two plants behind one twist interface: the UR5 arm (physics, Pinocchio DLS mapping) and
+the paper's free-flying camera (kinematic, exponential-map integration).
+
+Both take a camera twist [vx vy vz wx wy wz] in the optical frame (m/s, rad/s) and report a
+`Status`. Poses: `wMc` is the optical frame in the MuJoCo world.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from vsrl.sim import poses
+from vsrl.sim.kinematics import ArmKinematics
+from vsrl.sim.status import Status
+from vsrl.sim.twist_mapping import JointCommand, TwistMappingConfig, map_twist
+
+OPTICAL_SITE = "optical_frame"
+
+
+class PlantError(RuntimeError):
+    """The plant cannot reach a requested start pose."""
+
+
+def site_pose(physics, name: str) -> np.ndarray:
+    """4x4 world pose of a MuJoCo site."""
+    data = physics.named.data
+    return poses.make_pose(np.asarray(data.site_xmat[name]).reshape(3, 3),
+                           np.asarray(data.site_xpos[name]))
+
+
+class ArmPlant:
+    """UR5 with velocity-servoed joints; the twist is mapped to joint velocities each step."""
+
+    kind = "arm"
+
+    def __init__(self, mapping: TwistMappingConfig | None = None):
+        self.kinematics = ArmKinematics()
+        self.mapping = mapping or TwistMappingConfig()
+        self.last_command = JointCommand(np.zeros(self.kinematics.nq), Status.OK, 1.0, float("nan"))
+
+    def home_qpos(self, physics) -> np.ndarray:
+        return np.asarray(physics.model.key_qpos[physics.model.key("home").id]).copy()
+
+    def reset(self, physics, wMc: np.ndarray) -> None:
+        ik = self.kinematics.inverse(wMc, self.home_qpos(physics))
+        if not ik.converged:
+            raise PlantError(
+                f"the arm cannot reach the start pose (IK error {ik.position_error_m:.2e} m, "
+                f"{np.rad2deg(ik.orientation_error_rad):.2e} deg)")
+        physics.data.qpos[:] = ik.q
+        physics.data.qvel[:] = 0.0
+        physics.data.ctrl[:] = 0.0
+        physics.forward()
+
+    def apply_twist(self, physics, twist: np.ndarray, dt: float) -> Status:
+        q = np.asarray(physics.data.qpos).copy()
+        J = self.kinematics.jacobian(q)
+        cmd = map_twist(twist, J, q, self.kinematics.lower, self.kinematics.upper, self.mapping)
+        physics.data.ctrl[:] = cmd.qdot
+        self.last_command = cmd
+        return cmd.status
+
+    def camera_pose(self, physics) -> np.ndarray:
+        return site_pose(physics, OPTICAL_SITE)
+
+    def joint_positions(self, physics) -> np.ndarray:
+        return np.asarray(physics.data.qpos).copy()
+
+    def joint_velocities(self, physics) -> np.ndarray:
+        return np.asarray(physics.data.qvel).copy()
+
+    def link_positions(self, physics) -> np.ndarray:
+        return self.kinematics.joint_origins(physics.data.qpos)
+
+
+class FreeCameraPlant:
+    """A camera body moved kinematically: wMc <- wMc exp(dt [v; w]), the twist held over the
+    control period (the paper's Matlab simulation, ViSP's simulator camera)."""
+
+    kind = "free"
+
+    def __init__(self):
+        self._wMc = np.eye(4)
+        self.last_command = JointCommand(np.zeros(0), Status.OK, 1.0, 1.0)
+
+    def reset(self, physics, wMc: np.ndarray) -> None:
+        self._wMc = np.array(wMc, dtype=float)
+        self._write(physics)
+        physics.forward()
+
+    def apply_twist(self, physics, twist: np.ndarray, dt: float) -> Status:
+        twist = np.asarray(twist, dtype=float)
+        if twist.shape != (6,) or not np.all(np.isfinite(twist)):
+            self.last_command = JointCommand(np.zeros(0), Status.INVALID_COMMAND, 0.0, 1.0)
+            return Status.INVALID_COMMAND
+        step = pin.exp6(pin.Motion(twist * dt))
+        self._wMc = self._wMc @ np.asarray(step.homogeneous)
+        # Re-orthonormalise so thousands of products do not drift off SO(3).
+        u, _, vt = np.linalg.svd(self._wMc[:3, :3])
+        self._wMc[:3, :3] = u @ vt
+        self._write(physics)
+        self.last_command = JointCommand(np.zeros(0), Status.OK, 1.0, 1.0)
+        return Status.OK
+
+    def _write(self, physics) -> None:
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, self._wMc[:3, :3].reshape(-1))
+        physics.data.mocap_pos[0] = self._wMc[:3, 3]
+        physics.data.mocap_quat[0] = quat
+
+    def camera_pose(self, physics) -> np.ndarray:
+        return site_pose(physics, OPTICAL_SITE)
+
+    def joint_positions(self, physics) -> np.ndarray:
+        return np.zeros(0)
+
+    def joint_velocities(self, physics) -> np.ndarray:
+        return np.zeros(0)
+
+    def link_positions(self, physics) -> np.ndarray:
+        return self.camera_pose(physics)[:3, 3][None, :]
+
+
+def make_plant(kind: str, mapping: TwistMappingConfig | None = None):
+    if kind == "arm":
+        return ArmPlant(mapping)
+    if kind == "free":
+        return FreeCameraPlant()
+    raise ValueError(f"unknown plant {kind!r} (expected 'arm' or 'free')")

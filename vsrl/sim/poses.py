@@ -1,0 +1,50 @@
+"""Homogeneous poses and the configs' position + roll/pitch/yaw convention.
+
+Poses are 4x4 numpy arrays named by frame pair: `wMc` is the pose of frame c in frame w.
+Config orientations are roll/pitch/yaw in degrees with R = Rz(yaw) Ry(pitch) Rx(roll)
+(DESIGN.md), which is Pinocchio's rpy convention.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+
+def make_pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    M = np.eye(4)
+    M[:3, :3] = R
+    M[:3, 3] = p
+    return M
+
+
+def pose_from_xyz_rpy(xyz_m, rpy_deg) -> np.ndarray:
+    """4x4 pose from position [m] and roll/pitch/yaw [deg]."""
+    r, p, y = np.deg2rad(np.asarray(rpy_deg, dtype=float))
+    return make_pose(pin.rpy.rpyToMatrix(r, p, y), np.asarray(xyz_m, dtype=float))
+
+
+def xyz_rpy_from_pose(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of `pose_from_xyz_rpy`: position [m] and roll/pitch/yaw [deg]."""
+    return M[:3, 3].copy(), np.rad2deg(pin.rpy.matrixToRpy(M[:3, :3]))
+
+
+def inverse(M: np.ndarray) -> np.ndarray:
+    R, p = M[:3, :3], M[:3, 3]
+    return make_pose(R.T, -R.T @ p)
+
+
+def to_se3(M: np.ndarray) -> pin.SE3:
+    return pin.SE3(M[:3, :3].copy(), M[:3, 3].copy())
+
+
+def from_se3(M: pin.SE3) -> np.ndarray:
+    return np.asarray(M.homogeneous)
+
+
+def pose_error(aMb: np.ndarray, aMd: np.ndarray) -> tuple[float, float]:
+    """Position error [m] and geodesic orientation error [deg] between two poses."""
+    dp = float(np.linalg.norm(aMb[:3, 3] - aMd[:3, 3]))
+    R = aMb[:3, :3].T @ aMd[:3, :3]
+    angle = np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    return dp, float(np.rad2deg(angle))

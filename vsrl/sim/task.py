@@ -1,0 +1,167 @@
+"""The dm_control task: action = camera twist, observation = wrist image + arm state.
+
+Style of dm_control's suite: the Physics subclass only reads state out, the Task resets the
+episode, applies the action through the plant and builds observations. Controllers never see
+this module; `run.py` hands them plain arrays.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.mujoco import wrapper as dm_wrapper
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from vsrl.sim import assets, poses
+from vsrl.sim.plants import make_plant, site_pose
+from vsrl.sim.rendering import WristCamera
+from vsrl.sim.status import Status
+from vsrl.sim.twist_mapping import TwistMappingConfig
+
+PAPER_WORLD_SITE = "paper_world"
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """What the task needs to build and start an episode."""
+
+    plant: str = "arm"  # "arm" (UR5 in physics) or "free" (kinematic free-flying camera)
+    target: str = "points"  # "points" (Section 6) or "blobs" (Section 7)
+    width: int = 640
+    height: int = 480
+    greyscale: bool = False
+    control_dt: float = 0.04  # s, one control iteration
+    start_xyz_o: tuple[float, float, float] = (0.688, -0.7, -0.5)  # Table 1 initial position
+    start_rpy_deg: tuple[float, float, float] = (5.0, -5.0, 5.0)
+    time_limit: float = math.inf
+    mapping: TwistMappingConfig = field(default_factory=TwistMappingConfig)
+
+    def __post_init__(self):
+        if self.plant not in ("arm", "free"):
+            raise ValueError(f"plant must be 'arm' or 'free', got {self.plant!r}")
+        if self.target not in ("points", "blobs"):
+            raise ValueError(f"target must be 'points' or 'blobs', got {self.target!r}")
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 16:
+                raise ValueError(f"{name} must be an integer >= 16, got {v!r}")
+        if not (math.isfinite(self.control_dt) and self.control_dt > 0):
+            raise ValueError(f"control_dt must be > 0, got {self.control_dt!r}")
+        for name in ("start_xyz_o", "start_rpy_deg"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(math.isfinite(float(x)) for x in v):
+                raise ValueError(f"{name} must be three finite numbers, got {v!r}")
+
+
+class ServoPhysics(dm_mujoco.Physics):
+    """Physics that records a MuJoCo warning instead of raising, so the task can end the
+    episode with status physics_error rather than crash the run."""
+
+    physics_error: str | None = None
+
+    def step(self, nstep: int = 1) -> None:
+        try:
+            super().step(nstep)
+        except control.PhysicsError as err:
+            self.physics_error = str(err)
+
+    def paper_world_pose(self) -> np.ndarray:
+        """wMo: the paper's world frame o in the MuJoCo world."""
+        return site_pose(self, PAPER_WORLD_SITE)
+
+    def target_points_w(self) -> np.ndarray:
+        """(N, 3) world positions of the target's feature points (sites point_0..)."""
+        names = [self.model.site(i).name for i in range(self.model.nsite)]
+        idx = sorted((int(n.split("_")[1]), n) for n in names if n.startswith("point_"))
+        return np.array([self.named.data.site_xpos[n] for _, n in idx])
+
+
+class VisualServoTask(base.Task):
+    """Servo the wrist camera; the action is the camera twist in the optical frame."""
+
+    def __init__(self, config: SceneConfig, random=None):
+        super().__init__(random=random)
+        self.config = config
+        self.plant = make_plant(config.plant, config.mapping)
+        self.camera: WristCamera | None = None
+        self.status = Status.OK
+        self.wMo = np.eye(4)
+
+    # -- episode -------------------------------------------------------------------------
+    def start_pose_w(self) -> np.ndarray:
+        return self.wMo @ poses.pose_from_xyz_rpy(self.config.start_xyz_o, self.config.start_rpy_deg)
+
+    def initialize_episode(self, physics: ServoPhysics) -> None:
+        physics.physics_error = None
+        self.wMo = physics.paper_world_pose()
+        self.plant.reset(physics, self.start_pose_w())
+        if self.camera is None:
+            self.camera = WristCamera(physics, self.config.width, self.config.height,
+                                      self.config.greyscale)
+        self.status = Status.OK
+
+    def before_step(self, action, physics: ServoPhysics) -> None:
+        self.status = self.plant.apply_twist(physics, np.asarray(action, dtype=float),
+                                             self.config.control_dt)
+
+    def after_step(self, physics: ServoPhysics) -> None:
+        if physics.physics_error is not None:
+            self.status = Status.PHYSICS_ERROR
+
+    # -- specs and observations -------------------------------------------------------------
+    def action_spec(self, physics):
+        return specs.Array(shape=(6,), dtype=np.float64, name="camera_twist")
+
+    def observation_spec(self, physics):
+        n = physics.model.nq
+        shape = ((self.config.height, self.config.width) if self.config.greyscale
+                 else (self.config.height, self.config.width, 3))
+        return collections.OrderedDict(
+            image=specs.Array(shape, np.uint8, "image"),
+            joint_positions=specs.Array((n,), np.float64, "joint_positions"),
+            joint_velocities=specs.Array((n,), np.float64, "joint_velocities"),
+            camera_pose=specs.Array((4, 4), np.float64, "camera_pose"),
+            status=specs.Array((), np.int32, "status"),
+        )
+
+    def camera_pose_o(self, physics) -> np.ndarray:
+        """oMc: the optical frame in the paper's world frame."""
+        return poses.inverse(self.wMo) @ self.plant.camera_pose(physics)
+
+    def get_observation(self, physics):
+        return collections.OrderedDict(
+            image=self.camera.render(),
+            joint_positions=self.plant.joint_positions(physics),
+            joint_velocities=self.plant.joint_velocities(physics),
+            camera_pose=self.camera_pose_o(physics),
+            status=np.int32(self.status),
+        )
+
+    def get_reward(self, physics) -> float:
+        # The learning controllers compute their own reward (Eq 18) from the image.
+        return 0.0
+
+    def get_termination(self, physics):
+        if self.status == Status.PHYSICS_ERROR:
+            return 0.0
+        return None
+
+
+def make_environment(config: SceneConfig, seed: int | None = None) -> control.Environment:
+    """A dm_control Environment for the scene; its step takes a camera twist."""
+    model = assets.compile_scene(config.plant, config.target, width=config.width,
+                                 height=config.height)
+    physics = ServoPhysics.from_model(dm_wrapper.MjModel(model))
+    n_sub = max(1, int(round(config.control_dt / physics.model.opt.timestep)))
+    if abs(n_sub * physics.model.opt.timestep - config.control_dt) > 1e-9:
+        raise ValueError(f"control_dt {config.control_dt} s is not a multiple of the physics "
+                         f"time step {physics.model.opt.timestep} s")
+    task = VisualServoTask(config, random=np.random.RandomState(seed))
+    return control.Environment(physics, task, time_limit=config.time_limit,
+                               n_sub_steps=n_sub, legacy_step=False)
