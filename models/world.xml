@@ -23,7 +23,7 @@
     <!-- Lights without shadows: the arm must not cast a shadow on the target. -->
     <light name="key_light" directional="true" pos="0.3 0 3" dir="0 0 -1" diffuse="0.5 0.5 0.5" castshadow="false"/>
     <light name="fill_light" directional="true" pos="-1 -1 2" dir="0.4 0.4 -1" diffuse="0.15 0.15 0.15" castshadow="false"/>
-    <geom name="floor" type="plane" size="3 3 0.05" pos="0 0 -0.9" material="floor" contype="0" conaffinity="0"/>
+    <geom name="floor" type="plane" size="10 10 0.05" pos="0 0 -0.9" material="floor" contype="0" conaffinity="0"/>
     <geom name="pedestal" type="cylinder" size="0.08 0.45" pos="0 0 -0.45" material="pedestal" contype="0" conaffinity="0"/>
     <geom name="table" type="box" size="0.46 0.46 0.215" pos="0.45 0.0 -0.6955" material="table" contype="0" conaffinity="0"/>
     <!-- The paper's world frame o (Tables 1-2): z_o points down at the table so that a camera at

@@ -1,0 +1,169 @@
+"""The dm_control task, in the style of dm_control's suite tests: specs, finiteness, same-seed
+determinism, warning-free stepping of every scene, status reporting, start poses."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from vsrl.sim import poses
+from vsrl.sim.assets import SCENES, compile_scene
+from vsrl.sim.status import Status
+from vsrl.sim.task import SceneConfig, make_environment
+
+TABLE1_START = ((0.688, -0.7, -0.5), (5.0, -5.0, 5.0))
+TABLE2_START = ((0.6, -0.41, -0.5), (5.0, 40.0, -5.0))
+VIEWS_DIR = Path(__file__).resolve().parents[1] / "logs" / "views"
+
+
+def env_for(plant="arm", target="points", start=TABLE1_START, **kw):
+    return make_environment(SceneConfig(plant=plant, target=target, start_xyz_o=start[0],
+                                        start_rpy_deg=start[1], **kw))
+
+
+def check_observation(env, obs):
+    spec = env.observation_spec()
+    assert set(obs) == set(spec)
+    for name, s in spec.items():
+        value = np.asarray(obs[name])
+        assert value.shape == s.shape, name
+        assert value.dtype == s.dtype, name
+        if value.dtype.kind == "f":
+            assert np.all(np.isfinite(value)), name
+
+
+@pytest.mark.parametrize("plant,target", sorted(SCENES))
+def test_every_scene_steps_one_second_of_random_commands_without_warnings(plant, target):
+    env = env_for(plant, target)
+    ts = env.reset()
+    check_observation(env, ts.observation)
+    rng = np.random.default_rng(7)
+    physics = env.physics
+    steps = int(round(1.0 / env.control_timestep()))
+    for _ in range(steps):
+        if plant == "arm":
+            # Random joint-velocity commands straight to the actuators, within +-pi rad/s.
+            env.task.plant.apply_twist = lambda phys, twist, dt: Status.OK
+            physics.data.ctrl[:] = rng.uniform(-np.pi, np.pi, size=physics.model.nu)
+            ts = env.step(np.zeros(6))
+        else:
+            ts = env.step(rng.uniform(-0.2, 0.2, size=6))
+        check_observation(env, ts.observation)
+        assert int(ts.observation["status"]) == Status.OK
+    assert np.all(physics.data.warning.number == 0)
+
+
+@pytest.mark.parametrize("plant", ["arm", "free"])
+def test_start_pose_is_reached_in_the_paper_frame(plant):
+    for xyz, rpy in (TABLE1_START, TABLE2_START):
+        env = env_for(plant, start=(xyz, rpy))
+        obs = env.reset().observation
+        dp, dr = poses.pose_error(obs["camera_pose"], poses.pose_from_xyz_rpy(xyz, rpy))
+        assert dp < 1e-8 and dr < 1e-6
+
+
+def rollout(seed, n=25):
+    env = env_for(width=160, height=120)
+    ts = env.reset()
+    rng = np.random.default_rng(seed)
+    poses_, images = [], []
+    for _ in range(n):
+        ts = env.step(rng.uniform(-0.05, 0.05, size=6))
+        poses_.append(ts.observation["camera_pose"].copy())
+        images.append(ts.observation["image"].copy())
+    return np.array(poses_), np.array(images)
+
+
+def test_same_seed_gives_the_same_trajectory():
+    p1, i1 = rollout(3)
+    p2, i2 = rollout(3)
+    p3, _ = rollout(4)
+    np.testing.assert_array_equal(p1, p2)
+    np.testing.assert_array_equal(i1, i2)
+    assert np.abs(p1 - p3).max() > 1e-4
+
+
+def test_twist_moves_the_camera_as_commanded():
+    for plant in ("arm", "free"):
+        env = env_for(plant)
+        obs0 = env.reset().observation
+        twist = np.array([0.02, -0.01, 0.03, 0.0, 0.0, 0.05])
+        for _ in range(25):
+            obs = env.step(twist).observation
+        # Displacement of the optical frame expressed in its own start frame, after 1 s.
+        cMc1 = poses.inverse(obs0["camera_pose"]) @ obs["camera_pose"]
+        np.testing.assert_allclose(cMc1[:3, 3], twist[:3] * 1.0, atol=3e-3 if plant == "arm" else 1e-3)
+
+
+def test_greyscale_low_resolution_observation():
+    env = env_for(target="blobs", width=177, height=144, greyscale=True)
+    obs = env.reset().observation
+    assert obs["image"].shape == (144, 177) and obs["image"].dtype == np.uint8
+    check_observation(env, obs)
+
+
+def test_invalid_command_is_reported_and_stops_the_arm():
+    env = env_for()
+    env.reset()
+    env.step(np.full(6, 0.02))
+    ts = env.step(np.array([np.nan, 0, 0, 0, 0, 0]))
+    assert int(ts.observation["status"]) == Status.INVALID_COMMAND
+    assert np.all(env.physics.data.ctrl == 0)
+
+
+def test_physics_error_ends_the_episode_with_a_status():
+    env = env_for()
+    env.reset()
+    env.physics.data.qvel[0] = np.inf  # MuJoCo warns (bad qvel) and resets the state
+    ts = env.step(np.zeros(6))
+    assert int(ts.observation["status"]) == Status.PHYSICS_ERROR
+    assert ts.last()
+
+
+def test_image_larger_than_the_renderer_allows_is_an_error():
+    with pytest.raises(ValueError, match="exceeds"):
+        env_for(width=4000, height=3000).reset()
+
+
+def count_dark_discs(image):
+    grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    _, mask = cv2.threshold(grey, 60, 255, cv2.THRESH_BINARY_INV)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask)
+    h, w = grey.shape
+    count = 0
+    for x, y, bw, bh, area in stats[1:]:
+        inside = x > 0 and y > 0 and x + bw < w and y + bh < h
+        discish = 0.6 < bw / bh < 1.6 and area > 0.6 * bw * bh and 20 < area < 5000
+        count += bool(inside and discish)
+    return count
+
+
+def test_wrist_views_at_the_table_poses():
+    """Writes logs/views/*.png; Table 1's start sees all four points, Table 2's fewer than 3."""
+    VIEWS_DIR.mkdir(parents=True, exist_ok=True)
+    counts = {}
+    for name, start in [("table1_initial", TABLE1_START), ("table2_initial", TABLE2_START),
+                        ("desired", ((0.8, -0.6, 0.0), (0.0, 0.0, 0.0)))]:
+        env = env_for(start=start)
+        image = env.reset().observation["image"]
+        cv2.imwrite(str(VIEWS_DIR / f"{name}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        counts[name] = count_dark_discs(image)
+    assert counts["table1_initial"] == 4
+    assert counts["desired"] == 4
+    assert counts["table2_initial"] < 3
+
+
+def test_scenes_compile_with_named_elements():
+    import mujoco
+
+    for plant, target in SCENES:
+        model = compile_scene(plant, target)
+        for objtype, count in [(mujoco.mjtObj.mjOBJ_BODY, model.nbody),
+                               (mujoco.mjtObj.mjOBJ_JOINT, model.njnt),
+                               (mujoco.mjtObj.mjOBJ_GEOM, model.ngeom),
+                               (mujoco.mjtObj.mjOBJ_SITE, model.nsite),
+                               (mujoco.mjtObj.mjOBJ_CAMERA, model.ncam)]:
+            for i in range(1 if objtype == mujoco.mjtObj.mjOBJ_BODY else 0, count):
+                assert mujoco.mj_id2name(model, objtype, i), (plant, target, objtype, i)
+        assert model.ncam == 1 and model.camera(0).name == "wrist_camera"

@@ -1,0 +1,139 @@
+"""Twist -> joint velocity mapping: DLS, singularity scaling and halt, speed limits, joint limits,
+invalid commands (issue 2 point 5; properties of issue 7 point 3)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vsrl.sim.kinematics import ArmKinematics
+from vsrl.sim.status import Status
+from vsrl.sim.twist_mapping import TwistMappingConfig, map_twist, singularity_scale
+
+CFG = TwistMappingConfig()
+LOWER = np.full(6, -2 * np.pi)
+UPPER = np.full(6, 2 * np.pi)
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return ArmKinematics()
+
+
+def jacobian_with_condition(cond, seed=0):
+    rng = np.random.default_rng(seed)
+    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    V, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    return U @ np.diag(np.geomspace(1.0, 1.0 / cond, 6)) @ V.T
+
+
+def test_dls_reproduces_the_twist_away_from_singularities(kin):
+    q = np.array([-0.245, -1.23, 2.266, -2.607, -1.571, -1.816])
+    J = kin.jacobian(q)
+    twist = np.array([0.01, -0.02, 0.03, 0.05, -0.04, 0.02])
+    cmd = map_twist(twist, J, q, kin.lower, kin.upper, CFG)
+    assert cmd.status == Status.OK and cmd.scale == 1.0
+    np.testing.assert_allclose(J @ cmd.qdot, twist, atol=1e-5)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_twist_is_rejected(bad):
+    twist = np.zeros(6)
+    twist[3] = bad
+    cmd = map_twist(twist, np.eye(6), np.zeros(6), LOWER, UPPER, CFG)
+    assert cmd.status == Status.INVALID_COMMAND
+    assert np.all(cmd.qdot == 0)
+
+
+def test_wrong_shape_is_rejected():
+    cmd = map_twist(np.zeros(5), np.eye(6), np.zeros(6), LOWER, UPPER, CFG)
+    assert cmd.status == Status.INVALID_COMMAND
+
+
+def test_singularity_scaling_between_thresholds():
+    assert singularity_scale(CFG.cond_soft * 0.5, CFG) == 1.0
+    mid = 0.5 * (CFG.cond_soft + CFG.cond_hard)
+    assert singularity_scale(mid, CFG) == pytest.approx(0.5)
+    assert singularity_scale(CFG.cond_hard, CFG) == 0.0
+    twist = np.full(6, 0.01)
+    J = jacobian_with_condition(mid)
+    full = J.T @ np.linalg.solve(J @ J.T + CFG.damping**2 * np.eye(6), twist)
+    cmd = map_twist(twist, J, np.zeros(6), LOWER, UPPER, CFG)
+    assert cmd.status == Status.OK
+    assert cmd.condition == pytest.approx(mid, rel=1e-9)
+    np.testing.assert_allclose(cmd.qdot, 0.5 * full, rtol=1e-9)
+
+
+def test_singularity_halt_at_hard_threshold():
+    cmd = map_twist(np.full(6, 0.01), jacobian_with_condition(CFG.cond_hard * 1.01),
+                    np.zeros(6), LOWER, UPPER, CFG)
+    assert cmd.status == Status.SINGULARITY_HALT
+    assert np.all(cmd.qdot == 0)
+
+
+def test_real_wrist_singularity_halts(kin):
+    q = np.array([0.3, -1.2, 1.5, -1.9, 0.0, 0.4])  # wrist_2 = 0: wrist axes 1 and 3 align
+    cmd = map_twist(np.full(6, 0.05), kin.jacobian(q), q, kin.lower, kin.upper, CFG)
+    assert cmd.status == Status.SINGULARITY_HALT
+
+
+def test_speed_limit_keeps_direction():
+    J = np.eye(6) * 0.1
+    twist = np.array([1.0, 0.5, 0.0, 0.0, 0.2, 0.0])  # needs 10 rad/s on joint 0
+    cmd = map_twist(twist, J, np.zeros(6), LOWER, UPPER, CFG)
+    assert cmd.status == Status.OK
+    assert np.max(np.abs(cmd.qdot)) == pytest.approx(CFG.max_joint_speed)
+    achieved = J @ cmd.qdot
+    cos = achieved @ twist / (np.linalg.norm(achieved) * np.linalg.norm(twist))
+    assert cos == pytest.approx(1.0, abs=1e-9)
+
+
+def test_joint_limit_halts_only_toward_the_limit():
+    q = np.zeros(6)
+    q[2] = UPPER[2] - 0.5 * CFG.limit_margin_rad
+    toward = np.zeros(6)
+    toward[2] = 0.1
+    cmd = map_twist(toward, np.eye(6), q, LOWER, UPPER, CFG)
+    assert cmd.status == Status.JOINT_LIMIT_HALT and np.all(cmd.qdot == 0)
+    cmd = map_twist(-toward, np.eye(6), q, LOWER, UPPER, CFG)
+    assert cmd.status == Status.OK and cmd.qdot[2] < 0
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="cond_soft"):
+        TwistMappingConfig(cond_soft=200.0, cond_hard=100.0)
+    with pytest.raises(ValueError, match="max_joint_speed"):
+        TwistMappingConfig(max_joint_speed=float("nan"))
+
+
+finite = st.floats(-2.0, 2.0, allow_nan=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(q=st.lists(st.floats(-math.pi, math.pi), min_size=6, max_size=6),
+       twist=st.lists(finite, min_size=6, max_size=6),
+       gain=st.floats(1e-3, 1e3))
+def test_properties_over_random_configurations(kin, q, twist, gain):
+    q, twist = np.array(q), np.array(twist) * gain
+    J = kin.jacobian(q)
+    cmd = map_twist(twist, J, q, kin.lower, kin.upper, CFG)
+    assert np.all(np.isfinite(cmd.qdot))
+    assert np.max(np.abs(cmd.qdot), initial=0.0) <= CFG.max_joint_speed * (1 + 1e-12)
+    if cmd.status == Status.OK and np.linalg.norm(twist) > 1e-9:
+        # Direction kept: the achieved twist is a positive multiple of the command (DLS bias
+        # is tiny below cond_soft).
+        achieved = J @ cmd.qdot
+        cos = achieved @ twist / (np.linalg.norm(achieved) * np.linalg.norm(twist))
+        assert cos > 0.999
+    if cmd.condition >= CFG.cond_hard:
+        assert cmd.status == Status.SINGULARITY_HALT and np.all(cmd.qdot == 0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(twist=st.lists(st.one_of(finite, st.just(float("nan")), st.just(float("inf"))),
+                      min_size=6, max_size=6).filter(lambda t: not np.all(np.isfinite(t))))
+def test_non_finite_never_reaches_the_actuators(twist):
+    cmd = map_twist(np.array(twist), np.eye(6), np.zeros(6), LOWER, UPPER, CFG)
+    assert cmd.status == Status.INVALID_COMMAND and np.all(cmd.qdot == 0)
