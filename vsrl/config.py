@@ -1,0 +1,310 @@
+"""Task configs: a strict schema for the TOML files in tasks/, overrides and error messages.
+
+Every key is typed and range-checked; unknown keys, wrong types, NaN/infinity and out-of-range
+numbers are errors that name the key path. Angles are in degrees, lengths in metres, image
+quantities in pixels. Only `run.py` reads files; this module parses text and dicts.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from typing import Annotated, Any, Literal
+
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Unit = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
+PositiveInt = Annotated[int, Field(gt=0)]
+Vec3 = tuple[Finite, Finite, Finite]
+
+
+MISSING = object()
+
+
+class ConfigError(ValueError):
+    """A task config is invalid; the message names the file, the key path and the value."""
+
+    def __init__(self, message: str, source: str = "<config>", key: str = "", value: Any = None):
+        self.source, self.key, self.value = source, key, value
+        if not key:
+            where = f"{source}: "
+        elif value is MISSING:
+            where = f"{source}: {key}: "
+        else:
+            where = f"{source}: {key} = {value!r}: "
+        super().__init__(where + message)
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class TaskSection(Section):
+    name: str = "task"
+    paper_section: str = ""
+    description: str = ""
+
+
+class SceneSection(Section):
+    plant: Literal["arm", "free"] = "arm"  # UR5 in physics, or the paper's free-flying camera
+    target: Literal["points", "blobs"] = "points"
+    width: Annotated[int, Field(ge=16)] = 640
+    height: Annotated[int, Field(ge=16)] = 480
+    greyscale: bool = False
+    control_dt: Positive = 0.04  # s per control iteration (DESIGN.md)
+
+
+class PoseSection(Section):
+    """Camera pose in the paper's world frame o: position [m], roll/pitch/yaw [deg]."""
+
+    position: Vec3
+    rpy_deg: Vec3
+
+
+class FeaturesSection(Section):
+    source: Literal["pixels", "exact"] = "pixels"  # rendered image, or exact projection
+    threshold: Annotated[float, Field(gt=0, lt=255, allow_inf_nan=False)] | None = 60.0
+    min_area_px: Positive = 4.0
+    max_area_px: Positive = 20000.0
+    gate_px: Positive = 40.0  # tracker gating distance
+
+
+class DepthSection(Section):
+    mode: Literal["true", "pnp", "constant"] = "true"
+    constant_m: Positive = 0.5  # depth used by mode "constant"
+    factor: Positive = 1.0  # modelling error: Z_hat = factor * Z (paper: 3 and 0.3)
+
+
+class DisturbancesSection(Section):
+    noise_sigma_px: NonNegative = 0.0  # white noise on measured pixel coordinates
+    # Factors on the controller's (fu, fv, u0, v0); the paper's error is (1.05, 0.95, 1.10, 0.90).
+    calibration: tuple[Positive, Positive, Positive, Positive] = (1.0, 1.0, 1.0, 1.0)
+
+
+class AdaptiveGainSection(Section):
+    lam_0: Positive
+    lam_inf: Positive
+    slope: Positive
+
+
+class IBVSSection(Section):
+    lam: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 0.008  # per iteration
+    interaction: Literal["current", "desired", "mean"] = "current"
+    max_linear: Positive = 0.25  # m/s
+    max_angular_deg: Positive = 30.0  # deg/s
+    translation_only: bool = False
+    adaptive: AdaptiveGainSection | None = None
+
+
+class DatabaseSection(Section):
+    capacity: PositiveInt = 550  # Tables 1-2
+    threshold: NonNegative = 0.02  # resemblance threshold of Eq 17
+    weights: tuple[NonNegative, NonNegative, NonNegative] = (1.0, 1.0, 1.0)  # w_e1..w_e3
+
+
+class NetworkSection(Section):
+    hidden: PositiveInt = 15
+    optimizer: Literal["adam", "sgd"] = "adam"
+    lr: Positive = 0.01
+    epochs: PositiveInt = 5  # backprop passes over the whole database per iteration
+
+
+class RLSection(Section):
+    algorithm: Literal["q_learning", "sarsa"] = "q_learning"
+    actions: Literal["angular", "linear"] = "angular"
+    # deg/s for angular actions (paper: 1), m/s for linear ones (paper: 0.01); one per axis.
+    magnitude: tuple[Positive, Positive] = (1.0, 1.0)
+    cell_px: PositiveInt = 20
+    tracked_index: Annotated[int, Field(ge=0)] = 0
+    area1_cells: tuple[PositiveInt, PositiveInt] = (9, 7)
+    area2_cells: tuple[PositiveInt, PositiveInt] = (3, 3)
+    alpha: Unit = 0.5
+    gamma: Unit = 0.7
+    epsilon: Unit = 0.1
+    hold: Literal["cell_change", "fixed"] = "cell_change"
+    hold_iterations: PositiveInt = 50
+    max_hold: PositiveInt = 100
+    database: DatabaseSection = DatabaseSection()
+    network: NetworkSection = NetworkSection()
+
+
+class ControllerSection(Section):
+    kind: Literal["hybrid", "ibvs"] = "hybrid"
+    tolerance_px: Positive = 1.0  # stop when the error norm is under this
+    max_iterations: PositiveInt = 2000
+    lost_target_iterations: PositiveInt = 50  # iterations with no feature before target_lost
+
+
+class RunSection(Section):
+    seed: Annotated[int, Field(ge=0)] = 0
+    rerun: Literal["off", "save", "spawn"] = "save"
+    figures: bool = True
+
+
+class TaskConfig(Section):
+    task: TaskSection = TaskSection()
+    scene: SceneSection = SceneSection()
+    start: PoseSection = PoseSection(position=(0.688, -0.7, -0.5), rpy_deg=(5.0, -5.0, 5.0))
+    desired: PoseSection = PoseSection(position=(0.8, -0.6, 0.0), rpy_deg=(0.0, 0.0, 0.0))
+    features: FeaturesSection = FeaturesSection()
+    depth: DepthSection = DepthSection()
+    disturbances: DisturbancesSection = DisturbancesSection()
+    controller: ControllerSection = ControllerSection()
+    ibvs: IBVSSection = IBVSSection()
+    rl: RLSection = RLSection()
+    run: RunSection = RunSection()
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> "TaskConfig":
+        if self.features.min_area_px >= self.features.max_area_px:
+            raise ValueError("features.min_area_px must be below features.max_area_px")
+        cols, rows = self.scene.width // self.rl.cell_px, self.scene.height // self.rl.cell_px
+        if cols < 2 or rows < 2:
+            raise ValueError(f"rl.cell_px = {self.rl.cell_px} leaves a grid of {cols} x {rows} "
+                             f"cells on a {self.scene.width} x {self.scene.height} image")
+        for key in ("area1_cells", "area2_cells"):
+            w, h = getattr(self.rl, key)
+            if w > cols or h > rows:
+                raise ValueError(f"rl.{key} = {[w, h]} is larger than the {cols} x {rows} grid")
+        if self.rl.tracked_index > 3:
+            raise ValueError("rl.tracked_index must index one of the target's 4 points (0-3)")
+        return self
+
+
+DEFAULTS: dict = TaskConfig().model_dump(mode="json", exclude_none=True)
+
+
+def _location(err: dict) -> str:
+    return ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
+
+
+def _lookup(raw: dict, loc: tuple) -> Any:
+    node: Any = raw
+    for part in loc:
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, (list, tuple)) and isinstance(part, int) and part < len(node):
+            node = node[part]
+        else:
+            return None
+    return node
+
+
+def validate(raw: dict, source: str = "<config>") -> TaskConfig:
+    """Validate a raw dict (parsed TOML) into a TaskConfig; raise ConfigError on the first
+    problem, naming its key path and value."""
+    try:
+        # TOML arrays arrive as lists; strict mode only takes tuples for fixed-size vectors.
+        merged = _merge(DEFAULTS, raw)  # a partial section keeps the defaults of the rest
+        return TaskConfig.model_validate(_lists_to_tuples(merged))
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = _location(err)
+        value = err.get("input") if err["type"] != "missing" else None
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif err["type"] == "missing" and err["loc"] and isinstance(err["loc"][-1], int):
+            key = ".".join(str(p) for p in err["loc"][:-1])
+            value = _lookup(raw, err["loc"][:-1])
+            msg = f"expected {_expected_length(err['loc'][:-1])} values"
+        elif err["type"] == "too_long":
+            msg = f"expected {_expected_length(err['loc'])} values"
+            value = _lookup(raw, err["loc"])
+        elif err["type"] == "missing":
+            msg, value = "missing key", MISSING
+        else:
+            msg = err["msg"]
+            value = _lookup(raw, err["loc"]) if key else value
+        if not key:  # cross-field checks carry their key in the message
+            raise ConfigError(msg.removeprefix("Value error, "), source) from None
+        raise ConfigError(msg, source, key, value) from None
+
+
+def parse_toml(text: str, source: str = "<config>") -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"not valid TOML: {err}", source) from None
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """`section.key=value` -> (["section", "key"], value); the value is read as TOML (numbers,
+    booleans, arrays, quoted strings) and otherwise taken as a bare string."""
+    if "=" not in item:
+        raise ConfigError(f"override {item!r} is not of the form section.key=value", "--set")
+    path, text = item.split("=", 1)
+    keys = [k.strip() for k in path.split(".") if k.strip()]
+    if not keys:
+        raise ConfigError(f"override {item!r} has no key", "--set")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    return keys, value
+
+
+def apply_overrides(raw: dict, overrides: list[str]) -> dict:
+    """Return a copy of `raw` with every `section.key=value` override set."""
+    out = _deep_copy(raw)
+    for item in overrides:
+        keys, value = parse_override(item)
+        node = out
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"cannot set {'.'.join(keys)}: {k} is not a table", "--set")
+        node[keys[-1]] = value
+    return out
+
+
+def _expected_length(loc: tuple) -> int:
+    return len(_lookup(DEFAULTS, loc) or ())
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = _deep_copy(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _lists_to_tuples(d: Any) -> Any:
+    if isinstance(d, dict):
+        return {k: _lists_to_tuples(v) for k, v in d.items()}
+    if isinstance(d, list):
+        return tuple(_lists_to_tuples(v) for v in d)
+    return d
+
+
+def _deep_copy(d: Any) -> Any:
+    if isinstance(d, dict):
+        return {k: _deep_copy(v) for k, v in d.items()}
+    if isinstance(d, list):
+        return [_deep_copy(v) for v in d]
+    return d
+
+
+def to_toml(config: TaskConfig) -> str:
+    """The resolved config as TOML (None values dropped), so a run can be repeated from it."""
+    return tomli_w.dumps(_drop_none(config.model_dump(mode="json")))
+
+
+def _drop_none(d: Any) -> Any:
+    if isinstance(d, dict):
+        return {k: _drop_none(v) for k, v in d.items() if v is not None}
+    return d
+
+
+def load_text(text: str, source: str = "<config>", overrides: list[str] | None = None) -> TaskConfig:
+    raw = parse_toml(text, source)
+    if overrides:
+        raw = apply_overrides(raw, overrides)
+    return validate(raw, source)
+
+
+def finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None

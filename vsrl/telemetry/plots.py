@@ -1,0 +1,177 @@
+"""Static PNG figures in the style of the paper's Sections 6-7 (matplotlib, headless)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # runs on CI and over ssh: never try to open a display
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from .areas import normalize_areas  # noqa: E402
+from .trajectory import Trajectory  # noqa: E402
+
+_DPI = 120
+_XYZ = ("x", "y", "z")
+
+
+def make_figures(
+    traj: Trajectory,
+    out_dir: str | Path,
+    *,
+    image_size: tuple[int, int],
+    desired_uv,
+    areas_px=None,
+    dt: float | None = None,
+) -> list[Path]:
+    """Write camera_pose, camera_velocity, image_trajectories, error_norm and switching PNGs.
+
+    image_size (w, h) [px]; desired_uv (N, 2) [px]; areas_px: see `areas.normalize_areas`
+    (e.g. [("area 1", (u_min, v_min, u_max, v_max)), ...]); dt [s] is used for the time axis
+    only when the trajectory's `t` column is not finite. Returns the written paths.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    a = traj.arrays()
+    t = a["t"]
+    if len(t) and not np.all(np.isfinite(t)):
+        t = (a["iteration"] - 1) * (dt if dt else 1.0)
+    builders = {
+        "camera_pose.png": lambda: _camera_pose(t, a),
+        "camera_velocity.png": lambda: _camera_velocity(t, a),
+        "image_trajectories.png": lambda: _image_trajectories(a, image_size, desired_uv, areas_px),
+        "error_norm.png": lambda: _error_norm(a),
+        "switching.png": lambda: _switching(a),
+    }
+    paths = []
+    for name, build in builders.items():
+        fig = build()
+        paths.append(_save(fig, out_dir / name))
+    return paths
+
+
+def make_comparison_figure(curves: dict, paper_points: dict | None, out_path: str | Path) -> Path:
+    """Error norm vs iteration for several runs, with the paper's Table 3 values as markers.
+
+    curves: name -> (iterations (T,), error_norm (T,) [px]); paper_points: name -> (iterations (K,),
+    values (K,) [px]) or None.
+    """
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (name, (it, err)) in enumerate(curves.items()):
+        ax.plot(it, err, color=colors[k % len(colors)], label=name)
+    for k, (name, (it, vals)) in enumerate((paper_points or {}).items()):
+        ax.plot(it, vals, "o--", color=colors[(k + len(curves)) % len(colors)], ms=5, lw=0.8,
+                label=f"{name} (paper)")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("feature error norm [px]")
+    ax.set_title("Error norm: simulation vs paper Table 3")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, Path(out_path))
+
+
+def _save(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)  # figures are not garbage collected while pyplot holds them
+    return path
+
+
+def _camera_pose(t, a):
+    fig, (ax_p, ax_o) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
+    for k, name in enumerate(_XYZ):
+        ax_p.plot(t, a["camera_xyz_o"][:, k], label=name)
+    for k, name in enumerate(("roll", "pitch", "yaw")):
+        ax_o.plot(t, a["camera_rpy_deg_o"][:, k], label=name)
+    ax_p.set_ylabel("position [m]")
+    ax_o.set_ylabel("orientation [deg]")
+    ax_o.set_xlabel("time [s]")
+    ax_p.set_title("Camera pose in frame o")
+    for ax in (ax_p, ax_o):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best")
+    return fig
+
+
+def _camera_velocity(t, a):
+    fig, (ax_v, ax_w) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
+    for k, name in enumerate(("vx", "vy", "vz")):
+        ax_v.plot(t, a["twist"][:, k], label=name)
+    for k, name in enumerate(("wx", "wy", "wz")):
+        ax_w.plot(t, np.rad2deg(a["twist"][:, 3 + k]), label=name)
+    ax_v.set_ylabel("linear velocity [m/s]")
+    ax_w.set_ylabel("angular velocity [deg/s]")
+    ax_w.set_xlabel("time [s]")
+    ax_v.set_title("Camera twist (optical frame)")
+    for ax in (ax_v, ax_w):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best")
+    return fig
+
+
+def _image_trajectories(a, image_size, desired_uv, areas_px):
+    w, h = image_size
+    uv = a["uv"]
+    desired_uv = np.asarray(desired_uv, dtype=float).reshape(-1, 2)
+    fig, ax = plt.subplots(figsize=(8.5, 0.85 * 6.5 * h / w + 1.2))
+    ax.add_patch(Rectangle((0, 0), w, h, fill=False, ec="black", lw=1.2))
+    area_colors = ("tab:green", "tab:orange", "tab:purple", "tab:brown")
+    for k, area in enumerate(normalize_areas(areas_px)):
+        ax.add_patch(Rectangle((area.u_min, area.v_min), area.width, area.height, fill=False,
+                               ec=area_colors[k % len(area_colors)], lw=1.2, ls="--", label=area.label))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for p in range(uv.shape[1] if uv.ndim == 3 else 0):
+        c = colors[p % len(colors)]
+        ax.plot(uv[:, p, 0], uv[:, p, 1], color=c, lw=1.0, label=f"P{p + 1}")  # NaN rows leave gaps
+        seen = np.flatnonzero(np.isfinite(uv[:, p, 0]))
+        if len(seen):
+            ax.plot(*uv[seen[0], p], "o", color=c, mfc="none", ms=8)
+            ax.plot(*uv[seen[-1], p], "s", color=c, ms=4)
+    if len(desired_uv):
+        ax.plot(desired_uv[:, 0], desired_uv[:, 1], "k*", ms=10, label="desired")
+    ax.plot([], [], "ko", mfc="none", label="start")
+    ax.plot([], [], "ks", ms=4, label="final")
+    margin = 0.05 * max(w, h)
+    ax.set_xlim(-margin, w + margin)
+    ax.set_ylim(h + margin, -margin)  # image convention: v grows downward
+    ax.set_aspect("equal")
+    ax.set_xlabel("u [px]")
+    ax.set_ylabel("v [px]")
+    ax.set_title("Feature trajectories in the image plane")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    ax.grid(alpha=0.2)
+    return fig
+
+
+def _error_norm(a):
+    fig, ax = plt.subplots(figsize=(7, 4))
+    err = a["error_norm"]
+    ax.plot(a["iteration"], err)
+    if len(err) and np.nanmin(err) > 0:
+        ax.set_yscale("log")  # convergence is exponential under IBVS: a line on a log axis
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("feature error norm [px]")
+    ax.set_title("Feature error norm")
+    ax.grid(alpha=0.3, which="both")
+    return fig
+
+
+def _switching(a):
+    fig, (ax_d, ax_s) = plt.subplots(2, 1, sharex=True, figsize=(7, 4.5))
+    ax_d.step(a["iteration"], a["delta"], where="post", color="tab:red")
+    ax_d.set_ylabel("delta (1 = NN-RL)")
+    ax_d.set_ylim(-0.1, 1.1)
+    ax_d.set_yticks([0, 1])
+    ax_s.step(a["iteration"], a["step"], where="post", color="tab:blue")
+    ax_s.set_ylabel("controller step")
+    ax_s.set_yticks([0, 1, 2])
+    ax_s.set_xlabel("iteration")
+    ax_d.set_title("Switching parameter and hybrid step")
+    for ax in (ax_d, ax_s):
+        ax.grid(alpha=0.3)
+    return fig

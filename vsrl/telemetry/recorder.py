@@ -1,0 +1,341 @@
+"""Episode recorders: a no-op base and a rerun (.rrd file or live viewer) implementation.
+
+The control loop calls `log_setup` once, `log_iteration` every iteration and `close` at the end.
+A recorder must never break the loop: `RerunRecorder` catches every failing rerun call, counts
+it, and reports `complete = False` after `close()` instead of raising.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from .areas import normalize_areas
+from .scalar_columns import ScalarColumns
+
+_log = logging.getLogger(__name__)
+
+MODES = ("off", "save", "spawn")
+
+# Distinct colours for feature points P1..P4 (and more), RGB.
+_POINT_COLORS = np.array(
+    [[230, 25, 75], [60, 180, 75], [0, 130, 200], [245, 130, 48], [145, 30, 180], [70, 240, 240]],
+    dtype=np.uint8,
+)
+
+
+class Recorder:
+    """No-op recorder; also the interface. Accepts and ignores everything."""
+
+    complete: bool = True
+    failures: int = 0
+
+    def log_setup(self, **kwargs) -> None:
+        """Static scene data, once; see `RerunRecorder.log_setup` for the arguments."""
+
+    def log_iteration(self, **kwargs) -> None:
+        """Per-iteration data; see `RerunRecorder.log_iteration` for the arguments."""
+
+    def close(self) -> None:
+        """Flush and release resources. Idempotent."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def make_recorder(mode: str, path: str | Path | None = None, **kwargs) -> Recorder:
+    """"off" -> no-op `Recorder`; "save" (needs `path`, an .rrd file) or "spawn" -> `RerunRecorder`."""
+    if mode not in MODES:
+        raise ValueError(f"recorder mode must be one of {MODES}, got {mode!r}")
+    if mode == "off":
+        return Recorder()
+    return RerunRecorder(mode, path, **kwargs)
+
+
+class RerunRecorder(Recorder):
+    """Logs an episode to rerun 0.41, into an .rrd file ("save") or a spawned viewer ("spawn").
+
+    Timelines: `iteration` (sequence, 1-based) and `sim_time` (duration, seconds).
+    Entity paths are listed in `vsrl.telemetry.blueprint`.
+    jpeg_quality: JPEG quality of the camera image (None logs raw pixels, ~7x larger);
+    image_every: log the image every n-th call only (the rest of the data is logged every call);
+    scalar_flush_every: time series are buffered and sent in columns every n calls (and at close),
+    so a live viewer lags by up to n iterations.
+    Attributes after use: `complete` (False if any write failed), `failures` (count),
+    `frames` (log_iteration calls), `seconds_logging` (wall time spent inside log_iteration).
+    """
+
+    def __init__(
+        self,
+        mode: str,
+        path: str | Path | None = None,
+        *,
+        app_id: str = "vsrl",
+        jpeg_quality: int | None = 75,
+        image_every: int = 1,
+        scalar_flush_every: int = 25,
+        recording_id: str | None = None,
+    ):
+        import rerun as rr  # deferred: importing rerun costs ~0.35 s, the "off" path should not pay it
+
+        from .blueprint import default_blueprint
+
+        if mode not in ("save", "spawn"):
+            raise ValueError(f"RerunRecorder mode must be 'save' or 'spawn', got {mode!r}")
+        if mode == "save" and path is None:
+            raise ValueError("RerunRecorder(mode='save') needs a path")
+        self._rr = rr
+        self.mode = mode
+        self.path = Path(path) if path is not None else None
+        self.jpeg_quality = jpeg_quality
+        self.image_every = max(1, int(image_every))
+        self.scalar_flush_every = max(1, int(scalar_flush_every))
+        self._scalars = ScalarColumns()
+        self.complete = True
+        self.failures = 0
+        self.frames = 0
+        self.seconds_logging = 0.0
+        self._closed = False
+        self._series_named: set[str] = set()
+        # A private stream, not the global one: several recorders (e.g. parallel runs in tests)
+        # must not write into each other's files.
+        self._rec = rr.RecordingStream(app_id, recording_id=recording_id or str(uuid.uuid4()))
+        blueprint = default_blueprint()
+        if mode == "save":
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._call(self._rec.save, self.path)
+        else:
+            self._call(self._rec.spawn, default_blueprint=blueprint)
+        self._call(self._rec.send_blueprint, blueprint)
+
+    # ----- failure containment -----------------------------------------------------------------
+
+    def _call(self, fn, *args, **kwargs) -> None:
+        try:
+            fn(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - telemetry must not stop the control loop
+            self.failures += 1
+            self.complete = False
+            if self.failures <= 3:
+                _log.warning("rerun write failed (%d so far): %r", self.failures, exc)
+
+    def _log(self, entity: str, make_archetype, *, static: bool = False) -> None:
+        """Build the archetype inside the guard too: bad input raises while converting."""
+
+        def write():
+            # Strict (thread-local, so other rerun users are unaffected): archetype constructors and
+            # Image.compress otherwise only warn on bad data, and we want to count it as a failure.
+            with self._rr.error_utils.catch_and_log_exceptions(context=entity, strict=True):
+                self._rec.log(entity, make_archetype(), static=static, strict=True)
+
+        self._call(write)
+
+    # ----- static scene --------------------------------------------------------------------------
+
+    def log_setup(
+        self,
+        *,
+        image_size: tuple[int, int],
+        fu: float,
+        fv: float,
+        u0: float,
+        v0: float,
+        grid_cell_px: float | None = None,
+        areas_px=None,
+        desired_uv=None,
+        target_points_w=None,
+        static_strips_w: dict | None = None,
+        image_plane_distance_m: float = 0.1,
+    ) -> None:
+        """Log the data that does not change during the episode, as static.
+
+        image_size (w, h) [px]; fu, fv, u0, v0 [px] true intrinsics of the rendering camera;
+        grid_cell_px [px] RL grid cell (drawn as lines on the image); areas_px labelled rectangles
+        (see `areas.normalize_areas`); desired_uv (N, 2) [px]; target_points_w (N, 3) [m] in the
+        world frame; static_strips_w: name -> list of (K, 3) [m] polylines (table, pattern outline).
+        """
+        self._call(self._log_setup, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv,
+                   target_points_w, static_strips_w, image_plane_distance_m)
+
+    def _log_setup(self, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv, target_points_w,
+                   static_strips_w, image_plane_distance_m) -> None:
+        rr = self._rr
+        w, h = image_size
+        self._log("world", lambda: rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # MuJoCo world
+        self._log(
+            "world/camera/image",
+            lambda: rr.Pinhole(
+                focal_length=[float(fu), float(fv)],
+                principal_point=[float(u0), float(v0)],
+                resolution=[int(w), int(h)],
+                camera_xyz=rr.ViewCoordinates.RDF,  # optical frame: x right, y down, z forward
+                image_plane_distance=image_plane_distance_m,
+            ),
+            static=True,
+        )
+        if grid_cell_px:
+            self._log("world/camera/image/grid", lambda: rr.LineStrips2D(
+                _grid_lines(w, h, grid_cell_px), colors=[[160, 160, 160, 90]], radii=0.5, draw_order=5.0),
+                static=True)
+        areas = normalize_areas(areas_px)
+        if areas:
+            self._log("world/camera/image/areas", lambda: rr.Boxes2D(
+                mins=[[a.u_min, a.v_min] for a in areas],
+                sizes=[[a.width, a.height] for a in areas],
+                labels=[a.label for a in areas],
+                colors=[[0, 160, 0], [230, 120, 0], [120, 0, 200], [120, 80, 40]][: len(areas)],
+                draw_order=6.0,
+            ), static=True)
+        if desired_uv is not None:
+            d = np.asarray(desired_uv, dtype=np.float32).reshape(-1, 2)
+            self._log("world/camera/image/desired", lambda: rr.Points2D(
+                d, colors=_POINT_COLORS[np.arange(len(d)) % len(_POINT_COLORS)], radii=6.0,
+                labels=[f"P{i + 1}*" for i in range(len(d))], draw_order=8.0), static=True)
+        if target_points_w is not None:
+            p = np.asarray(target_points_w, dtype=np.float32).reshape(-1, 3)
+            self._log("world/target", lambda: rr.Points3D(
+                p, colors=_POINT_COLORS[np.arange(len(p)) % len(_POINT_COLORS)], radii=0.01,
+                labels=[f"P{i + 1}" for i in range(len(p))]), static=True)
+        for name, strips in (static_strips_w or {}).items():
+            self._log(f"world/static/{name}", lambda s=strips: rr.LineStrips3D(
+                [np.asarray(x, dtype=np.float32) for x in s], colors=[[120, 120, 120]], radii=0.003),
+                static=True)
+        self._name_series("metrics/twist/linear", ["vx [m/s]", "vy [m/s]", "vz [m/s]"])
+        self._name_series("metrics/twist/angular", ["wx [rad/s]", "wy [rad/s]", "wz [rad/s]"])
+
+    def _name_series(self, entity: str, names: list[str]) -> None:
+        rr = self._rr
+        self._log(entity, lambda: rr.SeriesLines(names=names), static=True)
+        self._series_named.add(entity)
+
+    # ----- per iteration -------------------------------------------------------------------------
+
+    def log_iteration(
+        self,
+        *,
+        iteration: int,
+        t: float,
+        image=None,
+        uv=None,
+        visible=None,
+        wMc=None,
+        link_positions_w=None,
+        twist=None,
+        error_norm: float | None = None,
+        delta: int | None = None,
+        step: int | None = None,
+        reward: float | None = None,
+        q_values=None,
+    ) -> None:
+        """Log one control iteration at (iteration, t [s]); every argument but the time is optional.
+
+        image (H, W, 3) or (H, W) uint8, JPEG-compressed unless jpeg_quality is None; uv (N, 2) [px]
+        with NaN rows for invisible points and visible (N,) bool (only visible points are drawn);
+        wMc (4, 4) camera optical frame in world [m]; link_positions_w (K, 3) [m] joint origins
+        base-to-tool drawn as one polyline; twist (6,) [m/s, rad/s]; error_norm [px]; delta, step
+        ints; reward (NaN/None skipped); q_values (A,) Q-value per action.
+        """
+        start = time.perf_counter()
+        # Our own conversions (np.asarray, reshape) can raise on bad input too: guard the lot.
+        self._call(self._log_iteration, iteration, t, image, uv, visible, wMc, link_positions_w, twist,
+                   error_norm, delta, step, reward, q_values)
+        self.frames += 1
+        if self.frames % self.scalar_flush_every == 0:
+            self._flush_scalars()
+        self.seconds_logging += time.perf_counter() - start
+
+    def _log_iteration(self, iteration, t, image, uv, visible, wMc, link_positions_w, twist,
+                       error_norm, delta, step, reward, q_values) -> None:
+        rr, rec = self._rr, self._rec
+        self._call(rec.set_time, "iteration", sequence=int(iteration))
+        self._call(rec.set_time, "sim_time", duration=float(t))
+        if wMc is not None:
+            m = np.asarray(wMc, dtype=np.float64)
+            self._log("world/camera", lambda: rr.Transform3D(translation=m[:3, 3], mat3x3=m[:3, :3]))
+        if image is not None and self.frames % self.image_every == 0:
+            self._log("world/camera/image", lambda: self._image(image))
+        if uv is not None:
+            self._log("world/camera/image/features", lambda: _features(uv, visible, rr))
+        if link_positions_w is not None:
+            links = np.asarray(link_positions_w, dtype=np.float32)
+            self._log("world/arm", lambda: rr.LineStrips3D([links], colors=[[110, 110, 110]], radii=0.02))
+        series = self._scalars
+        if error_norm is not None:
+            series.add("metrics/error_norm", iteration, t, error_norm)
+        if twist is not None:
+            tw = np.asarray(twist, dtype=np.float64).reshape(6)
+            series.add("metrics/twist/linear", iteration, t, tw[:3])
+            series.add("metrics/twist/angular", iteration, t, tw[3:])
+        if delta is not None:
+            series.add("metrics/switching/delta", iteration, t, delta)
+        if step is not None:
+            series.add("metrics/switching/step", iteration, t, step)
+        if reward is not None and np.isfinite(reward):
+            series.add("metrics/rl/reward", iteration, t, reward)
+        if q_values is not None:
+            q = np.asarray(q_values, dtype=np.float64).reshape(-1)
+            if "metrics/rl/q" not in self._series_named:
+                self._name_series("metrics/rl/q", [f"Q(a{k})" for k in range(len(q))])
+            series.add("metrics/rl/q", iteration, t, q)
+
+    def _flush_scalars(self) -> None:
+        rr = self._rr
+        for entity, its, ts, vals in self._scalars.drain():
+
+            def send(entity=entity, its=its, ts=ts, vals=vals):
+                values = np.array(vals, dtype=np.float64)  # (T, k); raises on ragged rows
+                self._rec.send_columns(
+                    entity,
+                    indexes=[rr.TimeColumn("iteration", sequence=np.array(its, dtype=np.int64)),
+                             rr.TimeColumn("sim_time", duration=np.array(ts, dtype=np.float64))],
+                    columns=rr.Scalars.columns(scalars=values.reshape(-1)).partition(
+                        [values.shape[1]] * len(its)),
+                    strict=True,
+                )
+
+            self._call(send)
+
+    def _image(self, image):
+        img = self._rr.Image(np.asarray(image))
+        return img if self.jpeg_quality is None else img.compress(jpeg_quality=self.jpeg_quality)
+
+    # ----- end -----------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Flush everything to the sink and close it; then check that a saved file exists."""
+        if self._closed:
+            return
+        self._closed = True
+        self._flush_scalars()
+        self._call(self._rec.flush, timeout_sec=30.0)
+        self._call(self._rec.disconnect)
+        if self.mode == "save" and not (self.path.is_file() and self.path.stat().st_size > 0):
+            self.failures += 1
+            self.complete = False
+
+
+def _grid_lines(w: int, h: int, cell: float) -> list[np.ndarray]:
+    """Vertical and horizontal lines every `cell` px across a w x h image, as 2-point strips."""
+    us = np.arange(0.0, w + 0.5 * cell, cell)
+    vs = np.arange(0.0, h + 0.5 * cell, cell)
+    vertical = [np.array([[u, 0.0], [u, h]], dtype=np.float32) for u in us]
+    horizontal = [np.array([[0.0, v], [w, v]], dtype=np.float32) for v in vs]
+    return vertical + horizontal
+
+
+def _features(uv, visible, rr):
+    uv = np.asarray(uv, dtype=np.float32).reshape(-1, 2)
+    keep = np.all(np.isfinite(uv), axis=1)
+    if visible is not None:
+        keep &= np.asarray(visible, dtype=bool).reshape(-1)
+    idx = np.flatnonzero(keep)
+    # keypoint_ids keep a feature's identity when some points drop out of view
+    return rr.Points2D(uv[idx], keypoint_ids=idx, colors=_POINT_COLORS[idx % len(_POINT_COLORS)],
+                       radii=4.0, draw_order=9.0)
