@@ -6,7 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from vsrl.vision import PointTracker, detect_blobs
+from scipy.spatial.transform import Rotation
+
+from vsrl.vision import ExactFeatures, Intrinsics, PointTracker, detect_blobs
 
 SS = 16  # supersampling factor of the synthetic renderer
 SHIFT = 4  # cv2 fixed-point bits for sub-pixel circle centres
@@ -167,11 +169,10 @@ def spurious_detections(rng, truth, n, min_dist):
 @pytest.mark.parametrize("mirror", [False, True])
 def test_tracker_keeps_identities_through_exits_and_returns(mirror):
     rng = np.random.default_rng(3)
-    model = MODEL * [1, -1] if mirror else MODEL  # a target seen from its back side
     frames = trajectory()
-    if mirror:
+    if mirror:  # the model's in-plane frame is left-handed as seen in the image
         frames = [f * [1, -1] + [0, 479] for f in frames]
-    tracker = PointTracker(model, gate_px=20.0)
+    tracker = PointTracker(MODEL, gate_px=20.0)
     tracker.reset(frames[0])
     counts = set()
     for truth in frames:
@@ -187,7 +188,7 @@ def test_tracker_keeps_identities_through_exits_and_returns(mirror):
     assert {1, 5} <= counts and len(counts) >= 4  # the sequence really lost and regained points
 
 
-def test_tracker_wrong_without_gate_model():
+def test_tracker_follows_its_seed():
     """Sanity check that identities are not trivially right: seeding with the points in
     a rotated order makes the tracker follow the wrong identities."""
     frames = trajectory(50)
@@ -218,3 +219,34 @@ def test_tracker_bad_inputs():
         PointTracker(MODEL, gate_px=0.0)
     with pytest.raises(ValueError):
         PointTracker(MODEL).reset(np.zeros((3, 2)))
+
+
+# ---------------------------------------------------------------- pixel pipeline vs exact
+
+PIPE_CAM = Intrinsics.from_fovy(45.0, 320, 240)  # small: the 16x supersampled render is costly
+PIPE_POINTS_O = np.array([[-0.05, -0.05, 0.0], [0.05, -0.05, 0.0], [0.05, 0.05, 0.0], [-0.05, 0.05, 0.0]])
+RADIUS_M = 0.008
+
+
+def test_rendered_features_follow_exact_ones_along_a_camera_path():
+    exact = ExactFeatures(PIPE_POINTS_O, PIPE_CAM, margin_px=8.0)
+    tracker = PointTracker(PIPE_POINTS_O[:, :2], gate_px=10.0)
+    n = 60
+    worst, counts = 0.0, set()
+    for k in range(n):
+        t = k / (n - 1)
+        oMc = np.eye(4)
+        # Pan so that two points leave the view sideways and come back.
+        oMc[:3, :3] = Rotation.from_euler("y", -36 * np.sin(np.pi * t), degrees=True).as_matrix()
+        oMc[:3, 3] = [0.0, 0.0, -0.4 - 0.1 * t]
+        uv, vis, Z = exact.measure(oMc)
+        if k == 0:
+            tracker.reset(uv)
+        radii = PIPE_CAM.fu * RADIUS_M / Z[vis]
+        img = render_discs(PIPE_CAM.width, PIPE_CAM.height, uv[vis], radii, rgb=True)
+        uv_px, vis_px = tracker.update(detect_blobs(img)[0])
+        np.testing.assert_array_equal(vis_px, vis)
+        counts.add(int(vis.sum()))
+        worst = max(worst, np.abs(uv_px[vis] - uv[vis]).max(initial=0.0))
+    assert worst < 0.05
+    assert min(counts) <= 2 and max(counts) == 4

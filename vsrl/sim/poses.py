@@ -45,6 +45,6 @@ def from_se3(M: pin.SE3) -> np.ndarray:
 def pose_error(aMb: np.ndarray, aMd: np.ndarray) -> tuple[float, float]:
     """Position error [m] and geodesic orientation error [deg] between two poses."""
     dp = float(np.linalg.norm(aMb[:3, 3] - aMd[:3, 3]))
-    R = aMb[:3, :3].T @ aMd[:3, :3]
-    angle = np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    # log3 instead of arccos(trace): arccos loses half the digits near zero.
+    angle = np.linalg.norm(pin.log3(aMb[:3, :3].T @ aMd[:3, :3]))
     return dp, float(np.rad2deg(angle))

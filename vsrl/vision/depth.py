@@ -1,0 +1,133 @@
+"""Depth estimation for the interaction matrix (Eq 12 needs Z of every point).
+
+Modes: ``"true"`` (the simulator's depths), ``"pnp"`` (camera pose from the visible
+points, as the paper did with its four points), ``"constant"``. The paper's modelling
+error multiplies the estimate: ``Z_hat = factor * Z`` (k = 3 and k = 0.3).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .camera import Intrinsics
+
+MODES = ("true", "pnp", "constant")
+
+#: Relative spread below which object points count as coplanar (IPPE applies).
+_PLANAR_TOL = 1e-9
+
+
+def _is_coplanar(P: np.ndarray) -> bool:
+    centred = P - P.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    return sv[0] == 0 or sv[2] <= _PLANAR_TOL * sv[0]
+
+
+def pose_from_points(
+    uv: np.ndarray,
+    visible: np.ndarray,
+    intrinsics: Intrinsics,
+    object_points: np.ndarray,
+) -> np.ndarray | None:
+    """Camera pose ``cMo`` (4x4, pose of the target frame o in the optical frame c).
+
+    Args:
+        uv: shape (N, 2) measured pixels (NaN allowed where not visible).
+        visible: shape (N,) bool, which rows of ``uv`` to use.
+        intrinsics: the controller's camera model (its calibration error propagates).
+        object_points: shape (N, 3), the points in the target frame [m].
+    Returns:
+        4x4 ``cMo``, or None with fewer than 4 usable points or when the solver fails.
+
+    Coplanar points use ``SOLVEPNP_IPPE`` (exact for a plane, returns the better of the
+    two plane solutions), others ``SOLVEPNP_SQPNP``; both are then refined by
+    Levenberg-Marquardt on the reprojection error (``solvePnPRefineLM``).
+    """
+    uv = np.asarray(uv, dtype=float)
+    P = np.asarray(object_points, dtype=float)
+    vis = np.asarray(visible, dtype=bool)
+    n = len(P)
+    if P.shape != (n, 3) or uv.shape != (n, 2) or vis.shape != (n,):
+        raise ValueError(f"bad shapes: expected uv (N, 2), visible (N,), object_points (N, 3); got "
+                         f"{uv.shape}, {vis.shape}, {P.shape}")
+    use = vis & np.all(np.isfinite(uv), axis=1)
+    if use.sum() < 4:
+        return None
+    obj, img = P[use], uv[use]
+    K = intrinsics.K
+    flag = cv2.SOLVEPNP_IPPE if _is_coplanar(obj) else cv2.SOLVEPNP_SQPNP
+    try:
+        ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, flags=flag)
+        if not ok:
+            return None
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, None, rvec, tvec)
+    except cv2.error:
+        return None
+    cMo = np.eye(4)
+    cMo[:3, :3] = cv2.Rodrigues(rvec)[0]
+    cMo[:3, 3] = tvec.ravel()
+    return cMo if np.all(np.isfinite(cMo)) else None
+
+
+class DepthEstimator:
+    """Estimated depths ``Z_hat`` of the model points in the optical frame.
+
+    Args:
+        mode: ``"true"``, ``"pnp"`` or ``"constant"``.
+        factor: modelling error, ``Z_hat = factor * Z`` (paper: 3 and 0.3), > 0.
+        constant: the depth [m] of every point in ``"constant"`` mode, > 0. 0.5 m is the
+            depth of the target at the paper's initial poses (camera at Z = -0.5 m in o,
+            target plane at Z = 0); set it to the desired depth for the classic
+            ``Z = Z*`` approximation.
+    """
+
+    def __init__(self, mode: str, factor: float = 1.0, constant: float = 0.5) -> None:
+        if mode not in MODES:
+            raise ValueError(f"unknown depth mode {mode!r}, expected one of {MODES}")
+        if not (np.isfinite(factor) and factor > 0):
+            raise ValueError(f"factor must be positive and finite, got {factor!r}")
+        if not (np.isfinite(constant) and constant > 0):
+            raise ValueError(f"constant must be positive and finite, got {constant!r}")
+        self.mode = mode
+        self.factor = float(factor)
+        self.constant = float(constant)
+        self._last: np.ndarray | None = None  # last PnP depths, before the factor
+        self.last_pose: np.ndarray | None = None  # last PnP cMo
+
+    def reset(self) -> None:
+        """Forget the last PnP estimate (start of an episode)."""
+        self._last = None
+        self.last_pose = None
+
+    def estimate(
+        self,
+        uv: np.ndarray,
+        visible: np.ndarray,
+        intrinsics: Intrinsics,
+        object_points: np.ndarray,
+        true_depth: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Depths ``Z_hat`` (N,) [m] of all N model points, NaN where unknown.
+
+        ``"pnp"`` gives the depth of every model point (the invisible ones too) from the
+        pose of the visible ones; with fewer than 4 visible points it repeats the last
+        estimate, or NaN before any. ``true_depth`` (N,) [m] is required in ``"true"``.
+        """
+        n = len(np.asarray(object_points))
+        if self.mode == "true":
+            if true_depth is None:
+                raise ValueError("depth mode 'true' needs true_depth")
+            Z = np.asarray(true_depth, dtype=float)
+            if Z.shape != (n,):
+                raise ValueError(f"true_depth must have shape ({n},), got {Z.shape}")
+        elif self.mode == "constant":
+            Z = np.full(n, self.constant)
+        else:
+            cMo = pose_from_points(uv, visible, intrinsics, object_points)
+            if cMo is not None:
+                P = np.asarray(object_points, dtype=float)
+                self._last = P @ cMo[2, :3] + cMo[2, 3]
+                self.last_pose = cMo
+            Z = self._last if self._last is not None else np.full(n, np.nan)
+        return self.factor * Z

@@ -1,0 +1,41 @@
+"""Measurement disturbances: white Gaussian noise on pixel coordinates (Section 6.1)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class PixelNoise:
+    """Additive i.i.d. Gaussian noise on measured pixel coordinates.
+
+    Args:
+        sigma_px: standard deviation [px] per coordinate (paper: 5 and 10), >= 0.
+        rng: the run's generator; all randomness comes from it.
+    """
+
+    def __init__(self, sigma_px: float, rng: np.random.Generator) -> None:
+        if not (isinstance(sigma_px, (int, float, np.floating, np.integer))
+                and math.isfinite(sigma_px) and sigma_px >= 0):
+            raise ValueError(f"sigma_px must be finite and >= 0, got {sigma_px!r}")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError("rng must be a numpy.random.Generator")
+        self.sigma_px = float(sigma_px)
+        self.rng = rng
+
+    def apply(self, uv: np.ndarray) -> np.ndarray:
+        """``uv + N(0, sigma^2)`` on visible rows; shape (N, 2) pixels in and out.
+
+        NaN rows (not visible) stay NaN. Noise is drawn for all N rows, so the generator
+        advances by the same amount whatever is visible: runs that differ only in
+        visibility keep the same noise sequence. ``sigma_px == 0`` returns a copy of the
+        input and leaves the generator untouched.
+        """
+        uv = np.array(uv, dtype=float)
+        if uv.ndim != 2 or uv.shape[1] != 2:
+            raise ValueError(f"uv must have shape (N, 2), got {uv.shape}")
+        if self.sigma_px == 0.0:
+            return uv
+        # NaN + noise stays NaN, so invisible rows need no masking.
+        return uv + self.rng.normal(0.0, self.sigma_px, size=uv.shape)

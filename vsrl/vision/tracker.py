@@ -1,0 +1,188 @@
+"""Identity tracking of the points of a planar target across frames.
+
+``detect_blobs`` returns unlabelled centroids; the controller needs ``s`` in a fixed
+point order (``s = uv.reshape(-1)``), so each detection must be given the index of the
+physical model point it images, and keep it while points leave and re-enter the view.
+
+Assumptions (documented limits):
+
+* The target is planar and its N points are known in the target plane (``model_points``),
+  so the image of the target is a homography of the model (exactly, for a pinhole camera).
+* Between two consecutive frames every point moves much less than ``gate_px``, and
+  ``gate_px`` is much less than half the smallest image distance between two points.
+  In the servo loop a point moves a few pixels per iteration; points are tens to
+  hundreds of pixels apart.
+* The tracker is seeded (``reset``) with a prediction of where the points are, e.g. the
+  projection at the known start pose; identities cannot be recovered from nothing,
+  the four-point pattern being symmetric.
+* Spurious detections farther than ``gate_px`` from every prediction are ignored.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+_BIG = 1e12  # cost of a forbidden (gated-out) pairing
+
+
+def _match(pred: np.ndarray, det: np.ndarray, gate: float) -> list[tuple[int, int]]:
+    """Optimal one-to-one pairs (prediction row, detection row) within ``gate`` [px]."""
+    if len(pred) == 0 or len(det) == 0:
+        return []
+    d = np.linalg.norm(pred[:, None, :] - det[None, :, :], axis=2)
+    cost = np.where(d <= gate, d, _BIG)
+    rows, cols = linear_sum_assignment(cost)
+    return [(r, c) for r, c in zip(rows, cols) if cost[r, c] < _BIG]
+
+
+class _Fit:
+    """Model-plane -> image map fitted to the points currently seen.
+
+    Homography with >= 4 points, affine with 3, similarity with 2 (mirrored if the last
+    richer fit was), and with 1 the translation of the previous layout.
+    """
+
+    @staticmethod
+    def predict(model: np.ndarray, seen: np.ndarray, uv_seen: np.ndarray,
+                layout: np.ndarray, mirrored: bool) -> tuple[np.ndarray, bool | None]:
+        """Predicted image positions (N, 2) of all model points, and the fit's handedness.
+
+        Args:
+            model: (N, 2) model points [m]; seen: (K,) indices; uv_seen: (K, 2) pixels;
+            layout: (N, 2) previous estimate of all positions (NaN = unknown);
+            mirrored: handedness to assume for the 2-point similarity.
+        Returns:
+            (N, 2) predictions (NaN where impossible) and True/False when the fit
+            determined the handedness (>= 3 points), else None.
+        """
+        k = len(seen)
+        src = model[seen]
+        if k >= 4:
+            H, _ = cv2.findHomography(src, uv_seen, 0)
+            if H is not None and np.all(np.isfinite(H)):
+                p = cv2.perspectiveTransform(model[None].astype(np.float64), H)[0]
+                # The map's Jacobian determinant has the sign of det(H) * w (w: the
+                # homogeneous scale at a point in front of the camera).
+                w = H[2] @ np.array([src[0, 0], src[0, 1], 1.0])
+                return p, bool(np.linalg.det(H) * w < 0)
+            k = 3  # degenerate (collinear) layout: fall back to affine on all points
+        if k >= 3:
+            A = np.column_stack([src, np.ones(len(src))])
+            M, _, rank, _ = np.linalg.lstsq(A, uv_seen, rcond=None)
+            if rank == 3:
+                return np.column_stack([model, np.ones(len(model))]) @ M, bool(np.linalg.det(M[:2]) < 0)
+            k = 2
+        if k >= 2:
+            # Similarity as complex arithmetic: w = a z + b, with z conjugated if mirrored.
+            z = model[:, 0] + 1j * (-model[:, 1] if mirrored else model[:, 1])
+            w = uv_seen[:, 0] + 1j * uv_seen[:, 1]
+            zs = z[seen]
+            i, j = 0, int(np.argmax(np.abs(zs - zs[0])))
+            if abs(zs[j] - zs[i]) > 0:
+                a = (w[j] - w[i]) / (zs[j] - zs[i])
+                b = w[i] - a * zs[i]
+                p = a * z + b
+                return np.column_stack([p.real, p.imag]), None
+        # One point (or a degenerate pair): shift the previous layout.
+        shift = uv_seen[0] - layout[seen[0]]
+        return layout + shift, None
+
+
+class PointTracker:
+    """Stable correspondence between blob detections and the N model points.
+
+    Args:
+        model_points: shape (N, 2), the points' coordinates in the target plane [m]
+            (any in-plane frame; only their layout matters).
+        gate_px: largest distance [px] between a prediction and the detection assigned
+            to it (see the module's assumptions).
+    """
+
+    def __init__(self, model_points: np.ndarray, gate_px: float = 20.0) -> None:
+        model = np.asarray(model_points, dtype=float)
+        if model.ndim != 2 or model.shape[1] != 2 or len(model) < 1:
+            raise ValueError(f"model_points must have shape (N, 2), N >= 1, got {model.shape}")
+        if not np.all(np.isfinite(model)):
+            raise ValueError("model_points must be finite")
+        if not (np.isfinite(gate_px) and gate_px > 0):
+            raise ValueError(f"gate_px must be positive and finite, got {gate_px!r}")
+        self.model_points = model
+        self.gate_px = float(gate_px)
+        n = len(model)
+        self._layout = np.full((n, 2), np.nan)  # best estimate of every point's position
+        self._visible = np.zeros(n, bool)       # matched in the last frame (or seeded)
+        self._mirrored = False
+
+    @property
+    def n_points(self) -> int:
+        return len(self.model_points)
+
+    def reset(self, predicted_uv: np.ndarray) -> None:
+        """Seed identities from a prediction, shape (N, 2) pixels, NaN rows = unknown.
+
+        Rows may lie outside the image (a raw projection): that is better than NaN, as
+        it tells the tracker where a point will enter the view.
+        """
+        pred = np.asarray(predicted_uv, dtype=float)
+        if pred.shape != (self.n_points, 2):
+            raise ValueError(f"predicted_uv must have shape ({self.n_points}, 2), got {pred.shape}")
+        known = np.flatnonzero(np.all(np.isfinite(pred), axis=1))
+        self._layout = pred.copy()
+        self._visible = np.zeros(self.n_points, bool)
+        self._visible[known] = True
+        self._mirrored = False
+        if len(known) >= 3:
+            full, mirrored = _Fit.predict(self.model_points, known, pred[known], pred, False)
+            self._layout[~self._visible] = full[~self._visible]
+            self._mirrored = bool(mirrored)
+
+    def update(self, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Assign this frame's detections to model points.
+
+        Args:
+            centroids: shape (M, 2) pixels, any order (``detect_blobs`` output).
+        Returns:
+            uv: shape (N, 2) pixels, NaN rows for points not seen in this frame.
+            visible: shape (N,) bool.
+        """
+        det = np.asarray(centroids, dtype=float).reshape(-1, 2)
+        det = det[np.all(np.isfinite(det), axis=1)]
+        n = self.n_points
+        uv = np.full((n, 2), np.nan)
+        used = np.zeros(len(det), bool)
+
+        # 1) Points seen in the last frame: their previous position is the best guess.
+        tracked = np.flatnonzero(self._visible & np.all(np.isfinite(self._layout), axis=1))
+        for r, c in _match(self._layout[tracked], det, self.gate_px):
+            uv[tracked[r]] = det[c]
+            used[c] = True
+
+        # 2) The others: where the target's layout, fitted to the points just matched,
+        #    puts them (or the previous layout if nothing matched).
+        seen = np.flatnonzero(np.isfinite(uv[:, 0]))
+        if len(seen):
+            pred, _ = _Fit.predict(self.model_points, seen, uv[seen], self._layout, self._mirrored)
+        else:
+            pred = self._layout
+        rest = np.flatnonzero(~np.isfinite(uv[:, 0]) & np.all(np.isfinite(pred), axis=1))
+        free = np.flatnonzero(~used)
+        for r, c in _match(pred[rest], det[free], self.gate_px):
+            uv[rest[r]] = det[free[c]]
+
+        # 3) New layout: observed where seen, refitted prediction elsewhere.
+        visible = np.isfinite(uv[:, 0])
+        seen = np.flatnonzero(visible)
+        if len(seen):
+            full, mirrored = _Fit.predict(self.model_points, seen, uv[seen], self._layout, self._mirrored)
+            if mirrored is not None:
+                self._mirrored = mirrored
+            self._layout = np.where(visible[:, None], uv, full)
+        self._visible = visible
+        return uv, visible.copy()
+
+    @property
+    def layout(self) -> np.ndarray:
+        """(N, 2) current estimate of all points' image positions [px] (predicted if unseen)."""
+        return self._layout.copy()
