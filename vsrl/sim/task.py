@@ -8,6 +8,7 @@ this module; `run.py` hands them plain arrays.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -96,6 +97,11 @@ class VisualServoTask(base.Task):
     # -- episode -------------------------------------------------------------------------
     def start_pose_w(self) -> np.ndarray:
         return self.wMo @ poses.pose_from_xyz_rpy(self.config.start_xyz_o, self.config.start_rpy_deg)
+
+    def set_start_pose(self, xyz_o, rpy_deg) -> None:
+        """Start the next episode elsewhere (e.g. to render the desired image first)."""
+        self.config = dataclasses.replace(self.config, start_xyz_o=tuple(map(float, xyz_o)),
+                                          start_rpy_deg=tuple(map(float, rpy_deg)))
 
     def initialize_episode(self, physics: ServoPhysics) -> None:
         physics.physics_error = None

@@ -1,0 +1,176 @@
+"""Wiring a validated task config into the objects of one episode: the dm_control
+environment, the feature pipeline, the disturbances and the controller.
+
+Interpretations (DESIGN.md): the desired features s* come from the image rendered at the
+desired pose (the paper's prerecorded target image); the feature tracker is seeded with the
+projection of the target at the known start pose, the robot's only prior; the controller gets
+the possibly miscalibrated intrinsics, the renderer always the true ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from vsrl import control as ctl
+from vsrl.config import ConfigError, TaskConfig
+from vsrl.sim import poses
+from vsrl.sim.task import SceneConfig, make_environment
+from vsrl.vision import (DepthEstimator, ExactFeatures, Intrinsics, PixelNoise, PointTracker,
+                         detect_blobs)
+
+
+@dataclass
+class FeaturePipeline:
+    """Turns an observation into measured features (pixels, visibility, estimated depths)."""
+
+    source: str  # "pixels" or "exact"
+    intrinsics: Intrinsics  # true camera
+    intrinsics_ctrl: Intrinsics  # what the controller believes
+    points_o: np.ndarray  # (N, 3) target points in the paper frame o [m]
+    tracker: PointTracker
+    exact: ExactFeatures
+    noise: PixelNoise
+    depth: DepthEstimator
+    threshold: float | None
+    min_area: float
+    max_area: float
+
+    def seed(self, oMc: np.ndarray) -> None:
+        """Seed identities from the raw projection at a known pose (points may be off-image)."""
+        P_c = (poses.inverse(oMc) @ np.c_[self.points_o, np.ones(len(self.points_o))].T).T[:, :3]
+        in_front = P_c[:, 2] > 1e-6
+        pred = np.full((len(P_c), 2), np.nan)
+        pred[in_front] = self.intrinsics.project(P_c[in_front])
+        self.tracker.reset(pred)
+        self.depth.reset()
+
+    def true_depth(self, oMc: np.ndarray) -> np.ndarray:
+        return (poses.inverse(oMc) @ np.c_[self.points_o, np.ones(len(self.points_o))].T)[2]
+
+    def measure(self, image: np.ndarray, oMc: np.ndarray, noisy: bool = True):
+        """(uv (N,2) measured with noise, visible (N,), Z_hat (N,), uv_clean (N,2))."""
+        if self.source == "pixels":
+            centroids, _ = detect_blobs(image, threshold=self.threshold, min_area=self.min_area,
+                                        max_area=self.max_area)
+            uv, visible = self.tracker.update(centroids)
+        else:
+            uv, visible, _ = self.exact.measure(oMc)
+        uv_meas = self.noise.apply(uv) if noisy else uv.copy()
+        Z_hat = self.depth.estimate(uv_meas, visible, self.intrinsics_ctrl, self.points_o,
+                                    true_depth=self.true_depth(oMc))
+        return uv_meas, visible, Z_hat, uv
+
+
+@dataclass
+class Episode:
+    """Everything one run needs."""
+
+    config: TaskConfig
+    env: object  # dm_control control.Environment
+    features: FeaturePipeline
+    controller: object  # HybridController or IBVS
+    uv_desired: np.ndarray
+    Z_desired: np.ndarray
+    grid: ctl.Grid
+    area1: ctl.Area
+    area2: ctl.Area
+    desired_image: np.ndarray
+
+
+def scene_config(cfg: TaskConfig) -> SceneConfig:
+    return SceneConfig(plant=cfg.scene.plant, target=cfg.scene.target, width=cfg.scene.width,
+                       height=cfg.scene.height, greyscale=cfg.scene.greyscale,
+                       control_dt=cfg.scene.control_dt, start_xyz_o=cfg.start.position,
+                       start_rpy_deg=cfg.start.rpy_deg)
+
+
+def ibvs_config(cfg: TaskConfig) -> ctl.IBVSConfig:
+    i = cfg.ibvs
+    adaptive = None if i.adaptive is None else ctl.AdaptiveGain(i.adaptive.lam_0, i.adaptive.lam_inf,
+                                                                i.adaptive.slope)
+    return ctl.IBVSConfig(lam=i.lam, dt=cfg.scene.control_dt, interaction=i.interaction,
+                          max_linear=i.max_linear, max_angular=math.radians(i.max_angular_deg),
+                          adaptive=adaptive, translation_only=i.translation_only)
+
+
+def make_nnrl(cfg: TaskConfig, grid: ctl.Grid, area: ctl.Area, uv_desired: np.ndarray,
+              rng: np.random.Generator, torch_gen: torch.Generator) -> ctl.NNRLController:
+    rl = cfg.rl
+    magnitude = tuple(math.radians(m) for m in rl.magnitude) if rl.actions == "angular" else rl.magnitude
+    actions = ctl.ActionSet(kind=rl.actions, magnitude=magnitude)
+    net = rl.network
+    qnet = ctl.QNetwork(grid.shape, actions.n, ctl.QNetConfig(hidden=net.hidden, optimizer=net.optimizer,
+                                                             lr=net.lr, epochs=net.epochs), torch_gen)
+    db = rl.database
+    database = ctl.SampleDatabase(capacity=db.capacity, threshold=db.threshold, w_e1=db.weights[0],
+                                  w_e2=db.weights[1], w_e3=db.weights[2], grid_shape=grid.shape,
+                                  n_actions=actions.n)
+    agent_cls = ctl.NNQLearning if rl.algorithm == "q_learning" else ctl.NNSarsa
+    agent = agent_cls(qnet, database, ctl.AgentConfig(alpha=rl.alpha, gamma=rl.gamma, epsilon=rl.epsilon), rng)
+    return ctl.NNRLController(agent, grid, area, actions,
+                              ctl.NNRLConfig(hold=rl.hold, hold_iterations=rl.hold_iterations,
+                                             max_hold=rl.max_hold, tracked_index=rl.tracked_index),
+                              uv_desired=uv_desired)
+
+
+def build_episode(cfg: TaskConfig, source: str = "<config>") -> Episode:
+    """Build the environment and controller; render the desired image to get s* and Z*."""
+    seeds = np.random.SeedSequence(cfg.run.seed).spawn(2)
+    noise_rng, agent_rng = (np.random.default_rng(s) for s in seeds)
+    torch_gen = torch.Generator().manual_seed(cfg.run.seed)
+
+    env = make_environment(scene_config(cfg), seed=cfg.run.seed)
+    physics = env.physics
+    fovy = float(physics.model.cam_fovy[physics.model.camera("wrist_camera").id])
+    intrinsics = Intrinsics.from_fovy(fovy, cfg.scene.width, cfg.scene.height)
+    intrinsics_ctrl = intrinsics.with_errors(*cfg.disturbances.calibration)
+    wMo = physics.paper_world_pose()
+    points_w = physics.target_points_w()
+    points_o = (poses.inverse(wMo) @ np.c_[points_w, np.ones(len(points_w))].T).T[:, :3]
+
+    f = cfg.features
+    pipeline = FeaturePipeline(
+        source=f.source, intrinsics=intrinsics, intrinsics_ctrl=intrinsics_ctrl, points_o=points_o,
+        tracker=PointTracker(points_o[:, :2], gate_px=f.gate_px),
+        exact=ExactFeatures(points_o, intrinsics), noise=PixelNoise(cfg.disturbances.noise_sigma_px, noise_rng),
+        depth=DepthEstimator(cfg.depth.mode, factor=cfg.depth.factor, constant=cfg.depth.constant_m),
+        threshold=f.threshold, min_area=f.min_area_px, max_area=f.max_area_px)
+
+    # The prerecorded target image: render at the desired pose, extract s* from its pixels.
+    env.task.set_start_pose(cfg.desired.position, cfg.desired.rpy_deg)
+    ts = env.reset()
+    oMc_d = ts.observation["camera_pose"]
+    pipeline.seed(oMc_d)
+    uv_desired, visible_d, Z_desired, _ = pipeline.measure(ts.observation["image"], oMc_d, noisy=False)
+    if not np.all(visible_d):
+        raise ConfigError(f"the desired pose sees only {int(visible_d.sum())} of "
+                          f"{len(visible_d)} target points", source, "desired", cfg.desired.model_dump())
+    if not np.all(np.isfinite(Z_desired)):
+        Z_desired = pipeline.true_depth(oMc_d) * cfg.depth.factor
+    desired_image = ts.observation["image"]
+    env.task.set_start_pose(cfg.start.position, cfg.start.rpy_deg)
+
+    grid = ctl.Grid(cfg.scene.width, cfg.scene.height, cfg.rl.cell_px)
+    tracked = uv_desired[cfg.rl.tracked_index]
+    area1 = ctl.Area.around(grid, tracked, cfg.rl.area1_cells)
+    area2 = ctl.Area.around(grid, tracked, cfg.rl.area2_cells)
+    for key, area in (("rl.area1_cells", area1), ("rl.area2_cells", area2)):
+        c0, r0, c1, r1 = area.bounds
+        if c0 < 0 or r0 < 0 or c1 >= grid.ncols or r1 >= grid.nrows:
+            raise ConfigError(f"the area centred on the tracked feature's desired cell "
+                              f"{area.center} leaves the {grid.ncols} x {grid.nrows} grid",
+                              source, key, list(getattr(cfg.rl, key.split(".")[1])))
+
+    ibvs = ctl.IBVS(ibvs_config(cfg), intrinsics_ctrl, uv_desired, Z_desired)
+    if cfg.controller.kind == "hybrid":
+        nnrl = make_nnrl(cfg, grid, area1, uv_desired, agent_rng, torch_gen)
+        controller = ctl.HybridController(nnrl, ibvs, area1, area2,
+                                          ctl.HybridConfig(tolerance_px=cfg.controller.tolerance_px))
+    else:
+        controller = ibvs
+    return Episode(cfg, env, pipeline, controller, uv_desired, Z_desired, grid, area1, area2,
+                   desired_image)

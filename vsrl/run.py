@@ -1,0 +1,169 @@
+"""Command line: `python -m vsrl.run TASK.toml [--set section.key=value ...] [--seed N]
+[--out DIR] [--rerun off|save|spawn] [--max-iterations N]`.
+
+The only module that reads argv and files. Exit codes: 0 converged; 3 finished without
+converging (iteration limit, target lost, safety halt, physics error, interrupted); 2 bad
+input (message names the file, key and value); 1 unexpected error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import signal
+import sys
+import traceback
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+EXIT_CONVERGED, EXIT_UNEXPECTED, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+class BadInput(Exception):
+    """Input problem reported with exit code 2 and no traceback."""
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m vsrl.run", description=__doc__.split("\n\n")[0])
+    p.add_argument("task", type=Path, help="task config (TOML), e.g. tasks/6_3_hybrid.toml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. --set disturbances.noise_sigma_px=5")
+    p.add_argument("--seed", type=int, help="run seed (overrides run.seed)")
+    p.add_argument("--out", type=Path, help="output folder (default logs/<task>/<timestamp>)")
+    p.add_argument("--rerun", choices=["off", "save", "spawn"], help="rerun recording mode")
+    p.add_argument("--max-iterations", type=int, help="iteration budget (overrides the config)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
+    return p.parse_args(argv)
+
+
+def load_config(args):
+    from vsrl.config import ConfigError, load_text
+
+    path = args.task
+    if not path.is_file():
+        raise BadInput(f"{path}: task config not found")
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f"run.seed={args.seed}")
+    if args.rerun is not None:
+        overrides.append(f'run.rerun="{args.rerun}"')
+    if args.max_iterations is not None:
+        overrides.append(f"controller.max_iterations={args.max_iterations}")
+    try:
+        return load_text(path.read_text(), str(path), overrides)
+    except ConfigError as err:
+        raise BadInput(str(err)) from None
+
+
+def prepare_out_dir(args, cfg) -> Path:
+    if args.out is not None:
+        out = args.out
+    else:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+        out = REPO_ROOT / "logs" / cfg.task.name / stamp
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as err:
+        raise BadInput(f"output folder {out} is not writable: {err}") from None
+    return out
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        cfg = load_config(args)
+        out = prepare_out_dir(args, cfg)
+        return run(cfg, args, out)
+    except BadInput as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception:  # noqa: BLE001 - last resort: report, exit 1
+        traceback.print_exc()
+        return EXIT_UNEXPECTED
+
+
+def run(cfg, args, out: Path) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from vsrl.build import build_episode
+    from vsrl.config import ConfigError, to_toml
+    from vsrl.episode import run_episode
+    from vsrl.sim.assets import AssetError
+    from vsrl.sim.plants import PlantError
+    from vsrl.telemetry import format_summary_table, make_recorder, summarize, write_summary_json
+
+    # torch's worker threads fight llvmpipe's render threads (DESIGN.md): one is plenty here.
+    torch.set_num_threads(1)
+    (out / "config.toml").write_text(to_toml(cfg))
+    try:
+        ep = build_episode(cfg, str(args.task))
+    except (ConfigError, AssetError, PlantError, ValueError) as err:
+        raise BadInput(str(err)) from None
+
+    rec_mode = cfg.run.rerun
+    recorder = make_recorder(rec_mode, out / "recording.rrd" if rec_mode == "save" else None)
+    intr = ep.features.intrinsics
+    areas = [("area 1", ep.area1.pixel_rect(ep.grid)), ("area 2", ep.area2.pixel_rect(ep.grid))]
+    recorder.log_setup(image_size=(cfg.scene.width, cfg.scene.height), fu=intr.fu, fv=intr.fv,
+                       u0=intr.u0, v0=intr.v0, grid_cell_px=cfg.rl.cell_px, areas_px=areas,
+                       desired_uv=ep.uv_desired, target_points_w=ep.env.physics.target_points_w())
+
+    interrupted = {"flag": False}
+
+    def on_sigint(signum, frame):
+        interrupted["flag"] = True
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    bar = tqdm(total=cfg.controller.max_iterations, disable=args.quiet, unit="it",
+               dynamic_ncols=True, desc=cfg.task.name)
+
+    def progress(k, enorm, info):
+        bar.update(1)
+        if k % 10 == 1:
+            bar.set_postfix(err=f"{enorm:.1f}px", step=info["step"], ctrl=info["controller"])
+
+    try:
+        result = run_episode(ep, max_iterations=cfg.controller.max_iterations, recorder=recorder,
+                             progress=progress, should_stop=lambda: interrupted["flag"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        bar.close()
+        recorder.close()
+
+    traj = result.trajectory
+    traj.write_csv(out / "trajectory.csv")
+    summary = summarize(
+        traj, task=cfg.task.name, controller=_controller_name(cfg), seed=cfg.run.seed,
+        status=result.status, converged=result.converged, desired_xyz_o=cfg.desired.position,
+        desired_rpy_deg_o=cfg.desired.rpy_deg, wall_time_s=result.wall_time_s,
+        extra={"recording": rec_mode, "recording_complete": bool(getattr(recorder, "complete", True)),
+               "plant": cfg.scene.plant, "feature_source": cfg.features.source,
+               "output_dir": str(out)})
+    write_summary_json(summary, out / "summary.json")
+    if cfg.run.figures and not args.no_figures and len(traj) > 0:
+        from vsrl.telemetry.plots import make_figures
+
+        make_figures(traj, out / "figures", image_size=(cfg.scene.width, cfg.scene.height),
+                     desired_uv=ep.uv_desired, areas_px=areas, dt=cfg.scene.control_dt)
+    if not args.quiet:
+        print(format_summary_table(summary))
+        print(f"outputs: {out}")
+    return EXIT_CONVERGED if result.converged else EXIT_NOT_CONVERGED
+
+
+def _controller_name(cfg) -> str:
+    if cfg.controller.kind == "ibvs":
+        return "ibvs"
+    return f"hybrid_{cfg.rl.algorithm}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
