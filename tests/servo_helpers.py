@@ -1,0 +1,17 @@
+"""Running a configured episode from tests, without the CLI's files."""
+
+from vsrl.build import build_episode
+from vsrl.config import load_text
+from vsrl.episode import run_episode
+from vsrl.sim import poses
+
+
+def run_config(text: str = "", overrides=(), max_iterations=None):
+    cfg = load_text(text, "<test>", list(overrides) + ['run.rerun="off"'])
+    ep = build_episode(cfg)
+    result = run_episode(ep, max_iterations=max_iterations or cfg.controller.max_iterations)
+    arrays = result.trajectory.arrays()
+    final = poses.pose_from_xyz_rpy(arrays["camera_xyz_o"][-1], arrays["camera_rpy_deg_o"][-1])
+    desired = poses.pose_from_xyz_rpy(cfg.desired.position, cfg.desired.rpy_deg)
+    dp, dr = poses.pose_error(final, desired)
+    return result, arrays, dp, dr
