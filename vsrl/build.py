@@ -125,6 +125,10 @@ def build_episode(cfg: TaskConfig, source: str = "<config>") -> Episode:
 
     env = make_environment(scene_config(cfg), seed=cfg.run.seed)
     physics = env.physics
+    max_w, max_h = int(physics.model.vis.global_.offwidth), int(physics.model.vis.global_.offheight)
+    if cfg.scene.width > max_w or cfg.scene.height > max_h:
+        raise ConfigError(f"image size exceeds the renderer's off-screen buffer {max_w} x {max_h}",
+                          source, "scene.width x scene.height", f"{cfg.scene.width} x {cfg.scene.height}")
     fovy = float(physics.model.cam_fovy[physics.model.camera("wrist_camera").id])
     intrinsics = Intrinsics.from_fovy(fovy, cfg.scene.width, cfg.scene.height)
     intrinsics_ctrl = intrinsics.with_errors(*cfg.disturbances.calibration)

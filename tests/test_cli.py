@@ -1,0 +1,89 @@
+"""The `python -m vsrl.run` command line: exit codes, outputs, config errors (issue 5 points 1-3)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vsrl import run as runner
+
+REPO = Path(__file__).resolve().parents[1]
+TASKS = sorted((REPO / "tasks").glob("*.toml"))
+
+
+def write(tmp_path, text, name="task.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_every_task_config_loads():
+    from vsrl.config import load_text
+
+    assert len(TASKS) >= 10
+    for path in TASKS:
+        cfg = load_text(path.read_text(), str(path))
+        assert cfg.task.paper_section, path
+
+
+def test_short_run_writes_every_output(tmp_path):
+    out = tmp_path / "out"
+    code = runner.main([str(REPO / "tasks/6_3_ibvs.toml"), "--out", str(out), "--rerun", "save",
+                        "--max-iterations", "30", "--quiet", "--seed", "4",
+                        "--set", "disturbances.noise_sigma_px=2.0"])
+    assert code == runner.EXIT_NOT_CONVERGED  # 30 iterations are not enough
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("task", "controller", "seed", "status", "converged", "iterations",
+                "final_error_norm_px", "error_norm_at_iterations", "rl_active_fraction",
+                "iterations_with_lost_features", "min_visible_features", "camera_path_length_m",
+                "final_position_error_m", "final_orientation_error_deg", "wall_time_s",
+                "iterations_per_second"):
+        assert key in summary, key
+    assert summary["status"] == "max_iterations" and summary["iterations"] == 30
+    assert summary["seed"] == 4
+    assert (out / "recording.rrd").stat().st_size > 0
+    assert len((out / "trajectory.csv").read_text().splitlines()) == 31
+    assert len(list((out / "figures").glob("*.png"))) >= 5
+    # The resolved config repeats the run.
+    from vsrl.config import load_text
+
+    resolved = load_text((out / "config.toml").read_text(), "config.toml")
+    assert resolved.disturbances.noise_sigma_px == 2.0 and resolved.run.seed == 4
+
+
+@pytest.mark.parametrize("text,key", [
+    ("[scene]\nwidht = 640\n", "scene.widht"),
+    ("[ibvs]\nlam = nan\n", "ibvs.lam"),
+    ("[controller]\ntolerance_px = 0.0\n", "controller.tolerance_px"),
+    ("[scene]\nwidth = 'big'\n", "scene.width"),
+    ("[disturbances]\ncalibration = [1.0, -0.9, 1.0, 1.0]\n", "disturbances.calibration"),
+    ("[scene]\ncontrol_dt = -0.04\n", "scene.control_dt"),
+    ("[depth]\nconstant_m = inf\n", "depth.constant_m"),
+    ("[rl]\narea1_cells = [40, 3]\n", "rl.area1_cells"),
+    ("[scene]\nwidth = 4000\nheight = 3000\n", "exceeds"),
+])
+def test_bad_configs_exit_2_with_the_key_and_no_traceback(tmp_path, text, key):
+    path = write(tmp_path, text)
+    proc = subprocess.run([sys.executable, "-m", "vsrl.run", str(path), "--out", str(tmp_path / "o"),
+                           "--quiet"], capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert key in proc.stderr and str(path) in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_missing_file_and_bad_override_exit_2(tmp_path, capsys):
+    assert runner.main([str(tmp_path / "nope.toml")]) == runner.EXIT_BAD_INPUT
+    assert runner.main([str(REPO / "tasks/6_3_ibvs.toml"), "--set", "ibvs.lam=-3",
+                        "--out", str(tmp_path / "o")]) == runner.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert "nope.toml" in err and "ibvs.lam" in err
+
+
+def test_unwritable_output_folder_is_reported_before_the_run(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code = runner.main([str(REPO / "tasks/6_3_ibvs.toml"), "--out", str(blocker / "sub")])
+    assert code == runner.EXIT_BAD_INPUT
+    assert "not writable" in capsys.readouterr().err

@@ -1,0 +1,145 @@
+"""Neural-network Q-learning and SARSA agents (paper Eqs 13-16, Algorithm 1).
+
+Both agents keep a :class:`QNetwork` and a :class:`SampleDatabase`. A training pass
+(every control iteration) recomputes, for every stored sample, the TD target
+
+    Q-learning (Eq 13, 16): y = r + gamma max_a' Q(s', a')
+    SARSA      (Eq 15):     y = r + gamma Q(s', a'),  a' the action actually taken next
+
+(``y = r`` for terminal samples) and regresses the network on
+``Q(s, a) + alpha (y - Q(s, a))``, the right-hand side of Eq 13/15 evaluated with the
+current network. The two agents differ only in the bootstrap term.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _checks
+from .database import Sample, SampleDatabase
+from .qnet import QNetwork
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """TD-learning settings (the paper only requires all three in (0, 1)).
+
+    Attributes:
+        alpha: learning rate of Eq 13/15 (0.5: half-way to the target each pass).
+        gamma: discount factor (0.7: a +100 arrival still dominates a few +-30 steps).
+        epsilon: exploration probability of Eq 14.
+    """
+
+    alpha: float = 0.5
+    gamma: float = 0.7
+    epsilon: float = 0.1
+
+    def __post_init__(self) -> None:
+        _checks.open_unit("alpha", self.alpha)
+        _checks.open_unit("gamma", self.gamma)
+        _checks.open_unit("epsilon", self.epsilon)
+
+
+class NNAgent(ABC):
+    """Shared machinery: Eq 14 action choice, database, regression-target training.
+
+    Args:
+        qnet: the Q approximator (its n_actions defines the action set size).
+        database: the sample store; its grid shape and n_actions must match ``qnet``.
+        config: :class:`AgentConfig`.
+        rng: seeded ``numpy.random.Generator`` for exploration and tie breaking.
+    """
+
+    #: Whether non-terminal samples must carry the next action a' (SARSA).
+    needs_next_action: bool = False
+
+    def __init__(self, qnet: QNetwork, database: SampleDatabase, config: AgentConfig,
+                 rng: np.random.Generator):
+        if database.grid_shape != (qnet.ncols, qnet.nrows) or database.n_actions != qnet.n_actions:
+            raise ValueError("database and qnet disagree on grid shape or number of actions")
+        self.qnet = qnet
+        self.database = database
+        self.config = config
+        self.rng = rng
+
+    @property
+    def n_actions(self) -> int:
+        return self.qnet.n_actions
+
+    def q_values(self, cell: tuple[int, int]) -> np.ndarray:
+        """Q(cell, a) for every action, shape (n_actions,)."""
+        return self.qnet.q_values(cell)
+
+    def greedy_action(self, cell: tuple[int, int], q: np.ndarray | None = None) -> int:
+        """argmax_a Q(cell, a); ties broken at random with the agent's rng."""
+        q = self.q_values(cell) if q is None else q
+        best = np.flatnonzero(q == q.max())
+        return int(best[0] if best.size == 1 else self.rng.choice(best))
+
+    def select_action(self, cell: tuple[int, int], explore: bool = True) -> int:
+        """Eq 14: greedy with probability 1 - epsilon, uniform random otherwise."""
+        # A greedy (explore=False) call draws no random number, so interleaving greedy
+        # evaluations does not shift the exploration stream of a seeded run.
+        if explore and self.rng.random() < self.config.epsilon:
+            return int(self.rng.integers(self.n_actions))
+        return self.greedy_action(cell)
+
+    @abstractmethod
+    def _bootstrap(self, s_next: np.ndarray, a_next: np.ndarray) -> np.ndarray:
+        """Value of the next state used by the TD target, shape (M,), for s' (M, 2), a' (M,)."""
+
+    def td_targets(self, s_next: np.ndarray, a_next: np.ndarray, r: np.ndarray,
+                   terminal: np.ndarray) -> np.ndarray:
+        """TD targets (M,) [Q units] for arrays of samples (see module docstring)."""
+        r = np.asarray(r, dtype=float)
+        terminal = np.asarray(terminal, dtype=bool)
+        boot = np.zeros_like(r)
+        live = ~terminal
+        if np.any(live):
+            boot[live] = self._bootstrap(np.asarray(s_next)[live], np.asarray(a_next)[live])
+        return r + self.config.gamma * boot
+
+    def td_target(self, sample: Sample) -> float:
+        """TD target of one sample with the current network."""
+        return float(self.td_targets(np.array([sample.s_next], dtype=float), np.array([sample.a_next]),
+                                     np.array([sample.r]), np.array([sample.terminal]))[0])
+
+    def regression_targets(self) -> tuple[np.ndarray, np.ndarray]:
+        """Network inputs (M, 3) and regression targets ``Q + alpha (y - Q)`` (M,) for the database."""
+        c = self.database.columns()
+        q_sa = self.qnet.q(c["s"], c["a"])
+        y = self.td_targets(c["s_next"], c["a_next"], c["r"], c["terminal"])
+        return self.qnet.inputs(c["s"], c["a"]), q_sa + self.config.alpha * (y - q_sa)
+
+    def observe(self, sample: Sample) -> tuple[str, int]:
+        """Store a completed transition (Eq 17 rule); returns the database's decision."""
+        if not sample.terminal and sample.a_next < 0 and self.needs_next_action:
+            raise ValueError(f"{type(self).__name__} needs a_next for non-terminal samples: {sample!r}")
+        return self.database.add(sample)
+
+    def train(self) -> float:
+        """One training pass on the whole database; returns the loss (NaN if empty)."""
+        if len(self.database) == 0:
+            return math.nan
+        x, targets = self.regression_targets()
+        return self.qnet.fit(x, targets)
+
+
+class NNQLearning(NNAgent):
+    """Neural-network Q-learning: off-policy bootstrap ``max_a' Q(s', a')`` (Eqs 13, 16)."""
+
+    def _bootstrap(self, s_next: np.ndarray, a_next: np.ndarray) -> np.ndarray:
+        return self.qnet.q_table(s_next).max(axis=1)
+
+
+class NNSarsa(NNAgent):
+    """Neural-network SARSA: on-policy bootstrap ``Q(s', a')`` with the taken a' (Eq 15)."""
+
+    needs_next_action = True
+
+    def _bootstrap(self, s_next: np.ndarray, a_next: np.ndarray) -> np.ndarray:
+        return self.qnet.q(s_next, a_next)

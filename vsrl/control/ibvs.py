@@ -1,0 +1,190 @@
+"""Image-based visual servoing on point features (paper Eqs 1-5).
+
+Control law (Eq 5): ``v_c = -lambda L_e^+ e`` with ``e = s - s*`` in pixels and
+``L_e`` the estimated pixel interaction matrix (``vsrl.vision.interaction``).
+
+``lambda`` is a gain *per control iteration* (Table 1: 0.008): one iteration moves
+the camera by ``-lambda L^+ e``, so the twist sent for ``dt`` seconds is
+``-(lambda / dt) L^+ e``. With exact features and depths the error then shrinks by
+the factor ``(1 - lambda)`` per iteration (to first order).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsrl.vision.camera import Intrinsics
+from vsrl.vision.interaction import MODES, estimate_interaction_matrix
+
+from . import _checks
+from .observation import ControlOutput, ServoObservation
+
+
+@dataclass(frozen=True)
+class AdaptiveGain:
+    """ViSP-style gain that grows as the error shrinks (per iteration, dimensionless).
+
+    ``lambda(|e|) = (lam_0 - lam_inf) exp(-slope |e| / (lam_0 - lam_inf)) + lam_inf``
+
+    Attributes:
+        lam_0: gain at zero error, > lam_inf.
+        lam_inf: gain for a very large error, > 0.
+        slope: d lambda / d|e| at zero error, per pixel, > 0.
+    """
+
+    lam_0: float
+    lam_inf: float
+    slope: float
+
+    def __post_init__(self) -> None:
+        _checks.positive("adaptive.lam_inf", self.lam_inf)
+        _checks.positive("adaptive.slope", self.slope)
+        if _checks.real("adaptive.lam_0", self.lam_0) <= self.lam_inf:
+            raise ValueError(f"adaptive.lam_0 must be > lam_inf ({self.lam_inf!r}), got {self.lam_0!r}")
+        if self.lam_0 > 1.0:
+            raise ValueError(f"adaptive.lam_0 must be <= 1 (per-iteration gain), got {self.lam_0!r}")
+
+    def __call__(self, error_norm: float) -> float:
+        span = self.lam_0 - self.lam_inf
+        return span * math.exp(-self.slope * error_norm / span) + self.lam_inf
+
+
+@dataclass(frozen=True)
+class IBVSConfig:
+    """IBVS settings.
+
+    Attributes:
+        lam: constant gain per iteration, in (0, 1] (Table 1: 0.008). Ignored when
+            ``adaptive`` is set.
+        dt: control period [s], > 0.
+        interaction: which ``L_e`` estimate Eq 5 uses: "current", "desired" or "mean".
+        max_linear: bound on |v| [m/s]; max_angular: bound on |w| [rad/s].
+        adaptive: optional :class:`AdaptiveGain` (or a tuple ``(lam_0, lam_inf, slope)``).
+        translation_only: control (vx, vy, vz) only, rotation held at zero (the
+            paper's experiments move the camera in position only).
+        min_points: fewest visible points to servo on (3 for 6 DOF).
+    """
+
+    lam: float = 0.008
+    dt: float = 0.04
+    interaction: str = "current"
+    max_linear: float = 0.25
+    max_angular: float = 0.5
+    adaptive: AdaptiveGain | tuple | None = None
+    translation_only: bool = False
+    min_points: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0.0 < _checks.real("lam", self.lam) <= 1.0:
+            raise ValueError(f"lam must be in (0, 1] (a per-iteration gain), got {self.lam!r}")
+        _checks.positive("dt", self.dt)
+        _checks.choice("interaction", self.interaction, MODES)
+        _checks.positive("max_linear", self.max_linear)
+        _checks.positive("max_angular", self.max_angular)
+        if self.adaptive is not None and not isinstance(self.adaptive, AdaptiveGain):
+            try:
+                gain = AdaptiveGain(*self.adaptive)
+            except TypeError as exc:
+                raise ValueError(f"adaptive must be (lam_0, lam_inf, slope), got {self.adaptive!r}") from exc
+            object.__setattr__(self, "adaptive", gain)
+        if not isinstance(self.translation_only, bool):
+            raise ValueError(f"translation_only must be a bool, got {self.translation_only!r}")
+        _checks.integer("min_points", self.min_points, 1)
+
+    def gain(self, error_norm: float) -> float:
+        return self.lam if self.adaptive is None else self.adaptive(error_norm)
+
+
+def saturate(twist: np.ndarray, max_linear: float, max_angular: float) -> tuple[np.ndarray, float]:
+    """Scale a twist (6,) by one factor so |v| <= max_linear and |w| <= max_angular.
+
+    One common factor keeps the direction of the whole 6-D twist, so the camera
+    follows the same path as without saturation, only slower. Returns (twist, factor).
+    """
+    lin = float(np.linalg.norm(twist[:3]))
+    ang = float(np.linalg.norm(twist[3:]))
+    factor = 1.0
+    if lin > max_linear:
+        factor = min(factor, max_linear / lin)
+    if ang > max_angular:
+        factor = min(factor, max_angular / ang)
+    return twist * factor, factor
+
+
+class IBVS:
+    """Eq 5 controller on the visible points.
+
+    Args:
+        config: :class:`IBVSConfig`.
+        intrinsics: the camera model the controller believes (may be miscalibrated).
+        uv_desired: shape (N, 2), desired pixels ``s*``.
+        Z_desired: shape (N,), depths at the desired pose [m] (used by the "desired"
+            and "mean" interaction modes).
+    """
+
+    def __init__(self, config: IBVSConfig, intrinsics: Intrinsics, uv_desired: np.ndarray,
+                 Z_desired: np.ndarray):
+        self.config = config
+        self.intrinsics = intrinsics
+        self.uv_desired = np.array(uv_desired, dtype=float)
+        if self.uv_desired.ndim != 2 or self.uv_desired.shape[1] != 2:
+            raise ValueError(f"uv_desired must have shape (N, 2), got {self.uv_desired.shape}")
+        if not np.all(np.isfinite(self.uv_desired)):
+            raise ValueError("uv_desired must be finite")
+        self.Z_desired = np.array(Z_desired, dtype=float)
+        if self.Z_desired.shape != (self.uv_desired.shape[0],):
+            raise ValueError(f"Z_desired must have shape ({self.uv_desired.shape[0]},), got {self.Z_desired.shape}")
+        if not np.all(self.Z_desired > 0):
+            raise ValueError("Z_desired must be positive and finite")
+
+    @property
+    def n_dof(self) -> int:
+        return 3 if self.config.translation_only else 6
+
+    def usable(self, obs: ServoObservation) -> np.ndarray:
+        """Mask (N,) of points Eq 5 can use: visible, and with a depth if the mode needs one."""
+        mask = obs.visible.copy()
+        if self.config.interaction != "desired":
+            with np.errstate(invalid="ignore"):
+                mask &= np.isfinite(obs.depth) & (obs.depth > 0)
+        return mask
+
+    def compute(self, obs: ServoObservation) -> ControlOutput:
+        """Twist (6,) [m/s, rad/s] for this iteration; see the module docstring.
+
+        ``info``: error_norm [px] over the used points, lambda, rank, condition
+        (of the controlled columns of L), n_points, saturation factor.
+        """
+        if obs.n_points != self.uv_desired.shape[0]:
+            raise ValueError(f"observation has {obs.n_points} points, controller expects {self.uv_desired.shape[0]}")
+        cfg = self.config
+        mask = self.usable(obs)
+        n = int(np.count_nonzero(mask))
+        info = {"error_norm": math.nan, "lambda": math.nan, "rank": 0, "condition": math.inf,
+                "n_points": n, "saturation": 1.0}
+        if n < cfg.min_points or n == 0:
+            return ControlOutput.zero(False, "too few points", info)
+
+        error = (obs.uv[mask] - self.uv_desired[mask]).reshape(-1)
+        enorm = float(np.linalg.norm(error))
+        L = estimate_interaction_matrix(cfg.interaction, obs.uv[mask], obs.depth[mask],
+                                        self.uv_desired[mask], self.Z_desired[mask], self.intrinsics)
+        L = L[:, : self.n_dof]
+        sv = np.linalg.svd(L, compute_uv=False)
+        # numpy's default rank tolerance, applied once so rank and pinv agree.
+        tol = sv[0] * max(L.shape) * np.finfo(float).eps if sv.size else 0.0
+        rank = int(np.count_nonzero(sv > tol))
+        lam = cfg.gain(enorm)
+        info.update(error_norm=enorm, **{"lambda": lam}, rank=rank,
+                    condition=float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf)
+        if rank < self.n_dof:
+            return ControlOutput.zero(False, f"rank-deficient interaction matrix ({rank} < {self.n_dof})", info)
+
+        twist = np.zeros(6)
+        twist[: self.n_dof] = -(lam / cfg.dt) * (np.linalg.pinv(L) @ error)
+        twist, factor = saturate(twist, cfg.max_linear, cfg.max_angular)
+        info["saturation"] = factor
+        return ControlOutput(twist, True, "", info)
