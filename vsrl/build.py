@@ -17,6 +17,7 @@ import torch
 
 from vsrl import control as ctl
 from vsrl.config import ConfigError, TaskConfig
+from vsrl.control.rehearsal import RehearsalConfig, rehearse
 from vsrl.sim import poses
 from vsrl.sim.task import SceneConfig, make_environment
 from vsrl.vision import (DepthEstimator, ExactFeatures, Intrinsics, PixelNoise, PointTracker,
@@ -79,6 +80,7 @@ class Episode:
     area1: ctl.Area
     area2: ctl.Area
     desired_image: np.ndarray
+    rehearsal: dict
 
 
 def scene_config(cfg: TaskConfig) -> SceneConfig:
@@ -170,11 +172,18 @@ def build_episode(cfg: TaskConfig, source: str = "<config>") -> Episode:
                               source, key, list(getattr(cfg.rl, key.split(".")[1])))
 
     ibvs = ctl.IBVS(ibvs_config(cfg), intrinsics_ctrl, uv_desired, Z_desired)
+    rehearsal: dict = {}
     if cfg.controller.kind == "hybrid":
         nnrl = make_nnrl(cfg, grid, area1, uv_desired, agent_rng, torch_gen)
+        # Rehearse toward the smaller area: it is nested in the other, so its policy serves both.
+        smaller = min((area1, area2), key=lambda a: a.size_cells[0] * a.size_cells[1])
+        rehearsal = rehearse(nnrl, smaller, tracked, intrinsics_ctrl,
+                             RehearsalConfig(episodes=cfg.rl.rehearsal_episodes,
+                                             max_steps=cfg.rl.rehearsal_max_steps,
+                                             depth_m=float(np.mean(Z_desired))), agent_rng)
         controller = ctl.HybridController(nnrl, ibvs, area1, area2,
                                           ctl.HybridConfig(tolerance_px=cfg.controller.tolerance_px))
     else:
         controller = ibvs
     return Episode(cfg, env, pipeline, controller, uv_desired, Z_desired, grid, area1, area2,
-                   desired_image)
+                   desired_image, rehearsal)

@@ -128,6 +128,9 @@ class RLSection(Section):
     hold: Literal["cell_change", "fixed"] = "cell_change"
     hold_iterations: PositiveInt = 50
     max_hold: PositiveInt = 100
+    # Warm start on the grid world before the servo (vsrl.control.rehearsal); 0 = from scratch.
+    rehearsal_episodes: Annotated[int, Field(ge=0)] = 20
+    rehearsal_max_steps: PositiveInt = 60
     database: DatabaseSection = DatabaseSection()
     network: NetworkSection = NetworkSection()
 

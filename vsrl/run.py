@@ -146,7 +146,7 @@ def run(cfg, args, out: Path) -> int:
         desired_rpy_deg_o=cfg.desired.rpy_deg, wall_time_s=result.wall_time_s,
         extra={"recording": rec_mode, "recording_complete": bool(getattr(recorder, "complete", True)),
                "plant": cfg.scene.plant, "feature_source": cfg.features.source,
-               "output_dir": str(out)})
+               "output_dir": str(out), **ep.rehearsal})
     write_summary_json(summary, out / "summary.json")
     if cfg.run.figures and not args.no_figures and len(traj) > 0:
         from vsrl.telemetry.plots import make_figures
