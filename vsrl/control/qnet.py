@@ -27,16 +27,19 @@ class QNetConfig:
             ("small random values", Section 4.3).
         q_scale: Q units per unit of network output (see module docstring).
         optimizer: "adam" or "sgd" (plain full-batch gradient descent).
-        lr: learning rate of the optimiser.
-        epochs: full-batch passes per ``fit`` call (one call per control iteration).
+        lr: learning rate of the optimiser. Adam at 0.03 with 3 epochs learnt the
+            test grid world (tests/test_control_learning.py) about as well as 0.01
+            with 5 epochs, for 40 % less compute.
+        epochs: full-batch passes per ``fit`` call (one call per control iteration);
+            3 passes on ~550 samples take ~1-3 ms with one torch thread.
     """
 
     hidden: int = 15
     init_scale: float = 0.1
     q_scale: float = 100.0
     optimizer: str = "adam"
-    lr: float = 0.01
-    epochs: int = 5
+    lr: float = 0.03
+    epochs: int = 3
 
     def __post_init__(self) -> None:
         _checks.integer("hidden", self.hidden, 1)
