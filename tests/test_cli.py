@@ -87,3 +87,27 @@ def test_unwritable_output_folder_is_reported_before_the_run(tmp_path, capsys):
     code = runner.main([str(REPO / "tasks/6_3_ibvs.toml"), "--out", str(blocker / "sub")])
     assert code == runner.EXIT_BAD_INPUT
     assert "not writable" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text,key", [
+    ("[scene]\nfovy_deg = 0.0\n", "scene.fovy_deg"),
+    ("[scene]\nfovy_deg = -30.0\n", "scene.fovy_deg"),
+    ("[ibvs]\nlam = 0.0\n", "ibvs.lam"),
+    ("[scene]\nmodel_file = \"models/no_such_scene.xml\"\n", "scene.model_file"),
+])
+def test_more_bad_inputs_exit_2(tmp_path, capsys, text, key):
+    path = write(tmp_path, text)
+    code = runner.main([str(path), "--out", str(tmp_path / "o"), "--quiet"])
+    assert code == runner.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert key in err and str(path) in err
+
+
+def test_custom_model_file_and_field_of_view_are_used(tmp_path):
+    code = runner.main([str(REPO / "tasks/6_3_ibvs.toml"), "--out", str(tmp_path / "o"), "--quiet",
+                        "--rerun", "off", "--no-figures", "--max-iterations", "3",
+                        "--set", 'scene.model_file="models/scene_arm_points.xml"',
+                        "--set", "scene.fovy_deg=50.0"])
+    assert code == runner.EXIT_NOT_CONVERGED
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["iterations"] == 3

@@ -9,6 +9,7 @@ the possibly miscalibrated intrinsics, the renderer always the true ones.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -39,6 +40,8 @@ class FeaturePipeline:
     threshold: float | None
     min_area: float
     max_area: float
+    filter_iterations: int = 1
+    _history: list = dataclasses.field(default_factory=list)
 
     def seed(self, oMc: np.ndarray) -> None:
         """Seed identities from the raw projection at a known pose (points may be off-image)."""
@@ -48,6 +51,22 @@ class FeaturePipeline:
         pred[in_front] = self.intrinsics.project(P_c[in_front])
         self.tracker.reset(pred)
         self.depth.reset()
+        self._history.clear()
+
+    def _smooth(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
+        """Moving average over the last `filter_iterations` measurements of each visible
+        point (a point's history restarts when it leaves the view)."""
+        self._history.append(uv)
+        del self._history[:-self.filter_iterations]
+        stack = np.array(self._history)
+        out = np.full_like(uv, np.nan)
+        for i in np.flatnonzero(visible):
+            col = stack[:, i, :]
+            seen = np.all(np.isfinite(col), axis=1)
+            # Only the trailing run of frames in which the point was seen.
+            start = len(seen) - int(np.argmin(seen[::-1])) if not seen.all() else 0
+            out[i] = col[start:].mean(axis=0)
+        return out
 
     def true_depth(self, oMc: np.ndarray) -> np.ndarray:
         return (poses.inverse(oMc) @ np.c_[self.points_o, np.ones(len(self.points_o))].T)[2]
@@ -61,6 +80,8 @@ class FeaturePipeline:
         else:
             uv, visible, _ = self.exact.measure(oMc)
         uv_meas = self.noise.apply(uv) if noisy else uv.copy()
+        if self.filter_iterations > 1:
+            uv_meas = self._smooth(uv_meas, visible)
         Z_hat = self.depth.estimate(uv_meas, visible, self.intrinsics_ctrl, self.points_o,
                                     true_depth=self.true_depth(oMc))
         return uv_meas, visible, Z_hat, uv
@@ -83,11 +104,30 @@ class Episode:
     rehearsal: dict
 
 
-def scene_config(cfg: TaskConfig) -> SceneConfig:
+def scene_config(cfg: TaskConfig, source: str = "<config>") -> SceneConfig:
     return SceneConfig(plant=cfg.scene.plant, target=cfg.scene.target, width=cfg.scene.width,
                        height=cfg.scene.height, greyscale=cfg.scene.greyscale,
+                       fovy_deg=cfg.scene.fovy_deg, model_file=_model_file(cfg, source),
                        control_dt=cfg.scene.control_dt, start_xyz_o=cfg.start.position,
                        start_rpy_deg=cfg.start.rpy_deg)
+
+
+def _model_file(cfg: TaskConfig, source: str) -> str:
+    """Resolve scene.model_file against the task file's folder, then the repository."""
+    name = cfg.scene.model_file
+    if not name:
+        return ""
+    from pathlib import Path
+
+    from vsrl.sim.assets import MODELS_DIR
+
+    candidates = [Path(name)]
+    if not Path(name).is_absolute():
+        candidates = [Path(source).parent / name, MODELS_DIR.parent / name, Path.cwd() / name]
+    for path in candidates:
+        if path.is_file():
+            return str(path.resolve())
+    raise ConfigError("model file not found", source, "scene.model_file", name)
 
 
 def ibvs_config(cfg: TaskConfig) -> ctl.IBVSConfig:
@@ -125,14 +165,13 @@ def build_episode(cfg: TaskConfig, source: str = "<config>") -> Episode:
     noise_rng, agent_rng = (np.random.default_rng(s) for s in seeds)
     torch_gen = torch.Generator().manual_seed(cfg.run.seed)
 
-    env = make_environment(scene_config(cfg), seed=cfg.run.seed)
+    env = make_environment(scene_config(cfg, source), seed=cfg.run.seed)
     physics = env.physics
     max_w, max_h = int(physics.model.vis.global_.offwidth), int(physics.model.vis.global_.offheight)
     if cfg.scene.width > max_w or cfg.scene.height > max_h:
         raise ConfigError(f"image size exceeds the renderer's off-screen buffer {max_w} x {max_h}",
                           source, "scene.width x scene.height", f"{cfg.scene.width} x {cfg.scene.height}")
-    fovy = float(physics.model.cam_fovy[physics.model.camera("wrist_camera").id])
-    intrinsics = Intrinsics.from_fovy(fovy, cfg.scene.width, cfg.scene.height)
+    intrinsics = Intrinsics.from_fovy(cfg.scene.fovy_deg, cfg.scene.width, cfg.scene.height)
     intrinsics_ctrl = intrinsics.with_errors(*cfg.disturbances.calibration)
     wMo = physics.paper_world_pose()
     points_w = physics.target_points_w()
@@ -144,7 +183,8 @@ def build_episode(cfg: TaskConfig, source: str = "<config>") -> Episode:
         tracker=PointTracker(points_o[:, :2], gate_px=f.gate_px),
         exact=ExactFeatures(points_o, intrinsics), noise=PixelNoise(cfg.disturbances.noise_sigma_px, noise_rng),
         depth=DepthEstimator(cfg.depth.mode, factor=cfg.depth.factor, constant=cfg.depth.constant_m),
-        threshold=f.threshold, min_area=f.min_area_px, max_area=f.max_area_px)
+        threshold=f.threshold, min_area=f.min_area_px, max_area=f.max_area_px,
+        filter_iterations=f.filter_iterations)
 
     # The prerecorded target image: render at the desired pose, extract s* from its pixels.
     env.task.set_start_pose(cfg.desired.position, cfg.desired.rpy_deg)

@@ -55,7 +55,11 @@ class SceneSection(Section):
     width: Annotated[int, Field(ge=16)] = 640
     height: Annotated[int, Field(ge=16)] = 480
     greyscale: bool = False
+    fovy_deg: Annotated[float, Field(gt=0, lt=180, allow_inf_nan=False)] = 45.0  # sets the focal length
     control_dt: Positive = 0.04  # s per control iteration (DESIGN.md)
+    # A custom MJCF scene instead of models/scene_<plant>_<target>.xml ("" = built-in). It must
+    # name its parts as the built-in scenes do (wrist_camera, optical_frame, paper_world, point_i).
+    model_file: str = ""
 
 
 class PoseSection(Section):
@@ -71,6 +75,9 @@ class FeaturesSection(Section):
     min_area_px: Positive = 4.0
     max_area_px: Positive = 20000.0
     gate_px: Positive = 40.0  # tracker gating distance
+    # Moving average of the measured pixels over this many iterations (1 = raw measurements),
+    # applied before every controller alike: a noise filter of the measurement.
+    filter_iterations: PositiveInt = 1
 
 
 class DepthSection(Section):

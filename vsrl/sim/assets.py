@@ -78,16 +78,23 @@ def load_spec(path: Path) -> mujoco.MjSpec:
 
 
 def compile_scene(plant: str, target: str, *, width: int | None = None,
-                  height: int | None = None) -> mujoco.MjModel:
-    """Compile a scene; optionally set the wrist camera's resolution (pixels)."""
-    spec = load_spec(scene_path(plant, target))
+                  height: int | None = None, fovy_deg: float | None = None,
+                  path: Path | None = None) -> mujoco.MjModel:
+    """Compile a scene (the built-in one for plant/target, or `path`); optionally set the
+    wrist camera's resolution (pixels) and vertical field of view (degrees)."""
+    path = Path(path) if path else scene_path(plant, target)
+    spec = load_spec(path)
+    cam = spec.camera("wrist_camera")
+    if cam is None:
+        raise AssetError(f"{path} has no camera named 'wrist_camera'")
     if width is not None and height is not None:
-        cam = spec.camera("wrist_camera")
         cam.resolution = [int(width), int(height)]
+    if fovy_deg is not None:
+        cam.fovy = float(fovy_deg)
     try:
         return spec.compile()
     except ValueError as err:
-        raise AssetError(f"cannot compile {scene_path(plant, target)}: {err}") from err
+        raise AssetError(f"cannot compile {path}: {err}") from err
 
 
 def flattened_arm_xml() -> str:

@@ -37,6 +37,8 @@ class SceneConfig:
     width: int = 640
     height: int = 480
     greyscale: bool = False
+    fovy_deg: float = 45.0  # vertical field of view of the wrist camera
+    model_file: str = ""  # custom scene MJCF; "" = models/scene_<plant>_<target>.xml
     control_dt: float = 0.04  # s, one control iteration
     start_xyz_o: tuple[float, float, float] = (0.688, -0.7, -0.5)  # Table 1 initial position
     start_rpy_deg: tuple[float, float, float] = (5.0, -5.0, 5.0)
@@ -162,7 +164,8 @@ class VisualServoTask(base.Task):
 def make_environment(config: SceneConfig, seed: int | None = None) -> control.Environment:
     """A dm_control Environment for the scene; its step takes a camera twist."""
     model = assets.compile_scene(config.plant, config.target, width=config.width,
-                                 height=config.height)
+                                 height=config.height, fovy_deg=config.fovy_deg,
+                                 path=config.model_file or None)
     physics = ServoPhysics.from_model(dm_wrapper.MjModel(model))
     n_sub = max(1, int(round(config.control_dt / physics.model.opt.timestep)))
     if abs(n_sub * physics.model.opt.timestep - config.control_dt) > 1e-9:
