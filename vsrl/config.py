@@ -128,7 +128,7 @@ class RLSection(Section):
     cell_px: PositiveInt = 20
     tracked_index: Annotated[int, Field(ge=0)] = 0
     area1_cells: tuple[PositiveInt, PositiveInt] = (9, 7)
-    area2_cells: tuple[PositiveInt, PositiveInt] = (3, 3)
+    area2_cells: tuple[PositiveInt, PositiveInt] = (5, 5)
     alpha: Unit = 0.5
     gamma: Unit = 0.7
     epsilon: Unit = 0.1
