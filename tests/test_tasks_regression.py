@@ -44,5 +44,16 @@ def test_scenario_reaches_its_documented_outcome(name):
     if "ibvs" not in name:
         delta, step = arrays["delta"], arrays["step"]
         assert delta[0] == 1, "NN-RL drives step 1"
-        if keep_visible and np.any(step == 2):
-            assert delta[np.argmax(step == 2)] == 1 or delta[0] == 1
+        assert np.any(step == 2) and np.any(delta == 0), "step 2 hands over to IBVS"
+        if name.startswith("6_1_1"):
+            # Section 6.1.1: the small second area keeps NN-RL active as step 2 begins.
+            assert delta[np.argmax(step == 2)] == 1
+
+
+def test_ibvs_alone_cannot_start_from_table2():
+    """Fewer than three points visible: IBVS refuses to move (the reason the hybrid exists)."""
+    result, arrays, _, _ = run_config((TASKS / "6_2_2_modeling.toml").read_text(),
+                                      overrides=['controller.kind="ibvs"'], max_iterations=20)
+    assert result.status == "max_iterations"
+    assert np.all(arrays["visible"].sum(axis=1) < 3)
+    assert np.all(arrays["twist"] == 0)
