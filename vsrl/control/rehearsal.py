@@ -3,8 +3,8 @@
 Online NN-RL from random weights needs many cell crossings before its greedy action depends on
 the action at all: every sample of the one action tried so far lowers Q for all four actions
 alike (the action is a single scaled input), so the agent keeps pushing the feature the wrong
-way until the points leave the image (measured on the Table 1 start: 6 of 6 seeds wandered
-150-1200 px before reaching area 1). A real robot would first be taught in a safe setting; here
+way until the points leave the image (measured from the Table 1 start on the arm: target lost
+within 140 iterations; on a grid-world replica, 3 of 6 seeds never reached area 1). A real robot would first be taught in a safe setting; here
 the agent rehearses on the grid world itself: the state (the tracked feature's cell) moves one
 cell per action, in the direction the action's twist moves that feature in the image (the
 interaction matrix of Eq 12 at the feature's desired pixel), rewards are Eq 18's, samples enter
