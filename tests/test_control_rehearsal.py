@@ -1,0 +1,82 @@
+"""The grid-world rehearsal (warm start) of the NN-RL agent."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from vsrl.control import (ActionSet, AgentConfig, Area, Grid, NNQLearning, NNRLController,
+                          QNetConfig, QNetwork, SampleDatabase, ServoObservation)
+from vsrl.control.rehearsal import RehearsalConfig, cell_moves, rehearse
+from vsrl.vision import Intrinsics
+
+GRID = Grid(640, 480, 20)
+INTR = Intrinsics.from_fovy(45.0, 640, 480)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def controller(seed, kind="angular", magnitude=math.radians(3.0)):
+    actions = ActionSet(kind=kind, magnitude=magnitude)
+    net = QNetwork(GRID.shape, 4, QNetConfig(), torch.Generator().manual_seed(seed))
+    agent = NNQLearning(net, SampleDatabase(grid_shape=GRID.shape), AgentConfig(),
+                        np.random.default_rng(seed))
+    area = Area.around(GRID, (204, 124), (9, 7))
+    return NNRLController(agent, GRID, area, actions), area
+
+
+def test_cell_moves_follow_the_interaction_matrix():
+    ctl, _ = controller(0)
+    # +wx moves a point down the image, -wx up, +wy left, -wy right (Eq 12, rotation columns).
+    np.testing.assert_array_equal(cell_moves(ctl, np.array([204.0, 124.0]), INTR, 0.5),
+                                  [[0, 1], [0, -1], [-1, 0], [1, 0]])
+    lin, _ = controller(0, kind="linear", magnitude=0.01)
+    # +vx moves the image left, +vy up (the scene moves opposite to the camera).
+    np.testing.assert_array_equal(cell_moves(lin, np.array([320.0, 240.0]), INTR, 0.5),
+                                  [[-1, 0], [1, 0], [0, -1], [0, 1]])
+
+
+def steps_to_area(ctl, area, start=(377.4, 289.6), limit=3000):
+    """Feature moved by the angular actions at 0.42 px/iteration per deg/s (Table 1 start)."""
+    p = np.array(start)
+    for k in range(limit):
+        out = ctl.compute(ServoObservation(p[None, :], [True], [1.0]), area)
+        if out.reason == "in area":
+            return k
+        p = p + np.array([-out.twist[4], out.twist[3]]) / math.radians(1.0) * 0.42
+    return limit
+
+
+def test_rehearsal_gives_a_direct_path_from_the_table1_start():
+    rehearsed = []
+    for seed in range(3):
+        ctl, area = controller(seed)
+        info = rehearse(ctl, Area.around(GRID, (204, 124), (5, 5)), np.array([204.0, 124.0]),
+                        INTR, RehearsalConfig(episodes=20), np.random.default_rng(seed + 7))
+        assert info["database_size"] > 0 and info["rehearsal_steps"] > 0
+        rehearsed.append(steps_to_area(ctl, area))
+    # 9 cells (L1) to area 1 at 3 deg/s: about 16 iterations per 20 px cell, so ~144 at best.
+    assert max(rehearsed) < 250, rehearsed
+
+
+def test_zero_episodes_changes_nothing():
+    ctl, area = controller(1)
+    before = ctl.agent.q_values((10, 10)).copy()
+    info = rehearse(ctl, area, np.array([204.0, 124.0]), INTR, RehearsalConfig(episodes=0),
+                    np.random.default_rng(0))
+    assert info["rehearsal_steps"] == 0 and len(ctl.agent.database) == 0
+    np.testing.assert_array_equal(ctl.agent.q_values((10, 10)), before)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError):
+        RehearsalConfig(episodes=-1)
+    with pytest.raises(ValueError):
+        RehearsalConfig(depth_m=0.0)
