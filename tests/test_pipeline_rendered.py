@@ -45,4 +45,5 @@ def test_rendered_centroids_match_exact_projection(target, width, height, grey):
             worst = max(worst, float(np.abs(uv[vis] - uv_true[vis]).max()))
             seen += int(vis.sum())
     assert seen > 40
+    print(f"{target} {width}x{height}: {seen} points, worst centroid error {worst:.3f} px")
     assert worst < 0.5, f"worst centroid error {worst:.3f} px"
