@@ -5,6 +5,7 @@ Plain arrays go to the trajectory and the recorder; the loop never touches files
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -12,12 +13,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsrl.build import Episode
+from vsrl.checkpoint import learning_agent
 from vsrl.control import ControlOutput, ServoObservation, error_norm
 from vsrl.sim import poses
 from vsrl.sim.status import Status
 from vsrl.telemetry import Trajectory
 
 NO_STATE = (math.nan, math.nan)
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -28,6 +31,11 @@ class EpisodeResult:
     wall_time_s: float
     trajectory: Trajectory
     halts: dict = field(default_factory=dict)
+    #: False if the recorder raised mid-run; the loop went on without it.
+    recording_ok: bool = True
+    #: Learning health of this episode: qnet_skipped_updates (Q-network updates skipped for a
+    #: non-finite or exploding loss, weights kept), database_size at the end. Empty for IBVS.
+    learning: dict = field(default_factory=dict)
 
 
 def _info_defaults(out: ControlOutput, enorm: float, controller_kind: str) -> dict:
@@ -51,6 +59,13 @@ def run_episode(ep: Episode, *, max_iterations: int, recorder=None, progress=Non
 
     Statuses: converged, max_iterations, target_lost, singularity_halt, joint_limit_halt,
     invalid_command, physics_error, interrupted.
+
+    Faults end the loop *before* the controller sees the next observation: after a step that
+    reports physics_error (MuJoCo has reset its state) the controller never computes, so the
+    learner never pays or stores a transition into the reset state. With no feature visible
+    the twist is zero; `controller.lost_target_iterations` such iterations in a row end the run
+    with target_lost, and any visible feature before that resets the count. A recorder that
+    raises is dropped (recording_ok = False) and the loop goes on.
     """
     cfg = ep.config
     env, feats = ep.env, ep.features
@@ -60,6 +75,10 @@ def run_episode(ep: Episode, *, max_iterations: int, recorder=None, progress=Non
     kind = cfg.controller.kind
     tolerance = cfg.controller.tolerance_px
     dt = cfg.scene.control_dt
+
+    agent = learning_agent(ep.controller)
+    skipped_before = agent.qnet.skipped_updates if agent is not None else 0
+    recording_ok = True
 
     ts = env.reset()
     feats.seed(ts.observation["camera_pose"])
@@ -99,12 +118,17 @@ def run_episode(ep: Episode, *, max_iterations: int, recorder=None, progress=Non
                         delta=int(info["delta"]), state=np.asarray(state, dtype=float),
                         action=int(info["action"]), reward=float(info["reward"]),
                         controller=str(info["controller"]))
-            if recorder is not None:
-                recorder.log_iteration(
-                    iteration=k, t=(k - 1) * dt, image=obs["image"], uv=uv, visible=visible,
-                    wMc=env.task.wMo @ oMc, link_positions_w=plant.link_positions(env.physics),
-                    twist=twist, error_norm=enorm, delta=int(info["delta"]), step=int(info["step"]),
-                    reward=float(info["reward"]), q_values=info["q_values"])
+            if recorder is not None and recording_ok:
+                try:
+                    recorder.log_iteration(
+                        iteration=k, t=(k - 1) * dt, image=obs["image"], uv=uv, visible=visible,
+                        wMc=env.task.wMo @ oMc, link_positions_w=plant.link_positions(env.physics),
+                        twist=twist, error_norm=enorm, delta=int(info["delta"]),
+                        step=int(info["step"]), reward=float(info["reward"]),
+                        q_values=info["q_values"])
+                except Exception as err:  # noqa: BLE001 - telemetry must never stop the servo
+                    recording_ok = False
+                    _log.warning("recording failed at iteration %d, continuing without it: %r", k, err)
             if progress is not None:
                 progress(k, enorm, info)
             if done:
@@ -116,9 +140,15 @@ def run_episode(ep: Episode, *, max_iterations: int, recorder=None, progress=Non
             ts = env.step(twist)
             step_status = Status(int(ts.observation["status"]))
             if step_status != Status.OK:
+                # Stop here: this observation may be MuJoCo's reset state (physics_error).
                 status = step_status.label
                 break
     except KeyboardInterrupt:
         status = "interrupted"
+    learning = {}
+    if agent is not None:
+        learning = {"qnet_skipped_updates": agent.qnet.skipped_updates - skipped_before,
+                    "database_size_end": len(agent.database)}
     return EpisodeResult(status=status, converged=converged, iterations=len(traj),
-                         wall_time_s=time.perf_counter() - t0, trajectory=traj)
+                         wall_time_s=time.perf_counter() - t0, trajectory=traj,
+                         recording_ok=recording_ok, learning=learning)

@@ -1,9 +1,15 @@
 """Command line: `python -m vsrl.run TASK.toml [--set section.key=value ...] [--seed N]
-[--out DIR] [--rerun off|save|spawn] [--max-iterations N]`.
+[--out DIR] [--rerun off|save|spawn] [--max-iterations N] [--resume CHECKPOINT]`.
 
 The only module that reads argv and files. Exit codes: 0 converged; 3 finished without
 converging (iteration limit, target lost, safety halt, physics error, interrupted); 2 bad
-input (message names the file, key and value); 1 unexpected error.
+input (message names the file, key and value; also an unreadable or mismatched checkpoint);
+1 unexpected error.
+
+Outputs in the run folder: config.toml (the resolved config), trajectory.csv, summary.json,
+checkpoint.pt (learning runs: Q-network, optimiser state, sample database; written atomically),
+recording.rrd (--rerun save), figures/. Ctrl-C stops the loop at the next iteration and still
+writes them all (status interrupted); a second Ctrl-C aborts at once.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ def parse_args(argv):
     p.add_argument("--max-iterations", type=int, help="iteration budget (overrides the config)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
+    p.add_argument("--resume", type=Path, metavar="CHECKPOINT",
+                   help="continue online learning from a previous run's checkpoint.pt")
     return p.parse_args(argv)
 
 
@@ -75,24 +83,41 @@ def prepare_out_dir(args, cfg) -> Path:
     return out
 
 
+def read_checkpoint(args):
+    """The --resume checkpoint, read and checked before anything runs (None without it)."""
+    if args.resume is None:
+        return None
+    from vsrl.checkpoint import CheckpointError, read
+
+    try:
+        return read(args.resume)
+    except CheckpointError as err:
+        raise BadInput(str(err)) from None
+
+
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
         cfg = load_config(args)
+        resume = read_checkpoint(args)
         out = prepare_out_dir(args, cfg)
-        return run(cfg, args, out)
+        return run(cfg, args, out, resume)
     except BadInput as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # a second Ctrl-C, or one before the loop could catch it
+        print("interrupted", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
     except Exception:  # noqa: BLE001 - last resort: report, exit 1
         traceback.print_exc()
         return EXIT_UNEXPECTED
 
 
-def run(cfg, args, out: Path) -> int:
+def run(cfg, args, out: Path, resume: dict | None = None) -> int:
     import torch
     from tqdm import tqdm
 
+    from vsrl import checkpoint
     from vsrl.build import build_episode
     from vsrl.config import ConfigError, to_toml
     from vsrl.episode import run_episode
@@ -107,6 +132,18 @@ def run(cfg, args, out: Path) -> int:
         ep = build_episode(cfg, str(args.task))
     except (ConfigError, AssetError, PlantError, ValueError) as err:
         raise BadInput(str(err)) from None
+    agent = checkpoint.learning_agent(ep.controller)
+    resumed = {}
+    if resume is not None:
+        if agent is None:
+            raise BadInput(f"{args.resume}: --resume needs a learning controller, "
+                           f"{args.task}: controller.kind = {cfg.controller.kind!r}")
+        # Replaces whatever the rehearsal warm start put into the network and the database.
+        try:
+            checkpoint.apply(resume, agent)
+        except checkpoint.CheckpointError as err:
+            raise BadInput(str(err)) from None
+        resumed = {"resumed_from": str(args.resume), "database_size_at_start": len(agent.database)}
 
     rec_mode = cfg.run.rerun
     recorder = make_recorder(rec_mode, out / "recording.rrd" if rec_mode == "save" else None)
@@ -119,7 +156,9 @@ def run(cfg, args, out: Path) -> int:
     interrupted = {"flag": False}
 
     def on_sigint(signum, frame):
+        # First Ctrl-C: finish the iteration and write every output; the next one aborts.
         interrupted["flag"] = True
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
     previous = signal.signal(signal.SIGINT, on_sigint)
     bar = tqdm(total=cfg.controller.max_iterations, disable=args.quiet, unit="it",
@@ -140,13 +179,23 @@ def run(cfg, args, out: Path) -> int:
 
     traj = result.trajectory
     traj.write_csv(out / "trajectory.csv")
+    ckpt = {}
+    if agent is not None:
+        try:
+            checkpoint.save(out / "checkpoint.pt", agent,
+                            {"task": cfg.task.name, "seed": cfg.run.seed, "status": result.status,
+                             "iterations": result.iterations})
+            ckpt = {"checkpoint": "checkpoint.pt"}
+        except OSError as err:  # the summary still gets written and says so
+            ckpt = {"checkpoint": None, "checkpoint_error": str(err)}
     summary = summarize(
         traj, task=cfg.task.name, controller=_controller_name(cfg), seed=cfg.run.seed,
         status=result.status, converged=result.converged, desired_xyz_o=cfg.desired.position,
         desired_rpy_deg_o=cfg.desired.rpy_deg, wall_time_s=result.wall_time_s,
-        extra={"recording": rec_mode, "recording_complete": bool(getattr(recorder, "complete", True)),
+        extra={"recording": rec_mode,
+               "recording_complete": bool(getattr(recorder, "complete", True)) and result.recording_ok,
                "plant": cfg.scene.plant, "feature_source": cfg.features.source,
-               "output_dir": str(out), **ep.rehearsal})
+               "output_dir": str(out), **ep.rehearsal, **resumed, **result.learning, **ckpt})
     write_summary_json(summary, out / "summary.json")
     if cfg.run.figures and not args.no_figures and len(traj) > 0:
         from vsrl.telemetry.plots import make_figures

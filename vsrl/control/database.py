@@ -143,17 +143,37 @@ class SampleDatabase:
         db = cls(int(arrays["capacity"]), float(arrays["threshold"]), float(w[0]), float(w[1]), float(w[2]),
                  tuple(int(x) for x in arrays["grid_shape"]), int(arrays["n_actions"]),
                  float(arrays["reward_scale"]))
-        n = len(arrays["a"])
-        if n > db.capacity:
-            raise ValueError(f"{n} samples exceed capacity {db.capacity}")
-        db._s[:n] = arrays["s"]
-        db._a[:n] = arrays["a"]
-        db._r[:n] = arrays["r"]
-        db._s_next[:n] = arrays["s_next"]
-        db._a_next[:n] = arrays["a_next"]
-        db._terminal[:n] = arrays["terminal"]
-        db._n = n
+        db.load_samples(arrays)
         return db
+
+    def load_samples(self, arrays) -> None:
+        """Replace the stored samples, in place, by those of ``arrays`` (keys as
+        :meth:`to_arrays`; the configuration keys are ignored, this database keeps its own).
+        Raises ValueError, leaving the database unchanged, if the samples do not fit: more
+        than ``capacity``, ragged columns, or actions / states outside this grid."""
+        cols = {k: np.asarray(arrays[k]) for k in ("s", "a", "r", "s_next", "a_next", "terminal")}
+        n = len(cols["a"])
+        if n > self.capacity:
+            raise ValueError(f"{n} samples exceed capacity {self.capacity}")
+        shapes = {"s": (n, 2), "a": (n,), "r": (n,), "s_next": (n, 2), "a_next": (n,), "terminal": (n,)}
+        for k, shape in shapes.items():
+            if cols[k].shape != shape:
+                raise ValueError(f"sample column {k} has shape {cols[k].shape}, expected {shape}")
+        if n and (cols["a"].min() < 0 or cols["a"].max() >= self.n_actions
+                  or cols["a_next"].max() >= self.n_actions):
+            raise ValueError(f"sample actions out of range 0..{self.n_actions - 1}")
+        if not np.all(np.isfinite(cols["r"])):
+            raise ValueError("sample rewards are not all finite")
+        for k in ("s", "s_next"):
+            if n and (cols[k].min() < 0 or np.any(cols[k].max(axis=0) >= np.array(self.grid_shape))):
+                raise ValueError(f"sample states {k} outside the {self.grid_shape} grid")
+        self._s[:n] = cols["s"]
+        self._a[:n] = cols["a"]
+        self._r[:n] = cols["r"]
+        self._s_next[:n] = cols["s_next"]
+        self._a_next[:n] = cols["a_next"]
+        self._terminal[:n] = cols["terminal"]
+        self._n = n
 
     def columns(self) -> dict[str, np.ndarray]:
         """Read-only views of the stored samples (no copy), keyed like :meth:`to_arrays`."""

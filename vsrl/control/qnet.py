@@ -9,6 +9,8 @@ is part of the model, so ``q()`` and ``fit()`` speak plain Q units.
 
 from __future__ import annotations
 
+import copy
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -32,6 +34,10 @@ class QNetConfig:
             with 5 epochs, for 40 % less compute.
         epochs: full-batch passes per ``fit`` call (one call per control iteration);
             3 passes on ~550 samples take ~1-3 ms with one torch thread.
+        max_loss: mean squared error [Q units^2] above which a ``fit`` call counts as an
+            exploding loss and is skipped. Eq 18's rewards bound |Q| by 100 / (1 - gamma)
+            (about 330 at gamma 0.7), so an honest error stays under ~1e6; the default 1e8
+            (an rms error of 1e4) only trips on divergence or corrupt targets.
     """
 
     hidden: int = 15
@@ -40,6 +46,7 @@ class QNetConfig:
     optimizer: str = "adam"
     lr: float = 0.03
     epochs: int = 3
+    max_loss: float = 1e8
 
     def __post_init__(self) -> None:
         _checks.integer("hidden", self.hidden, 1)
@@ -48,6 +55,7 @@ class QNetConfig:
         _checks.choice("optimizer", self.optimizer, ("adam", "sgd"))
         _checks.positive("lr", self.lr)
         _checks.integer("epochs", self.epochs, 1)
+        _checks.positive("max_loss", self.max_loss)
 
 
 class QNetwork:
@@ -76,6 +84,9 @@ class QNetwork:
             for p in self.model.parameters():
                 p.uniform_(-config.init_scale, config.init_scale, generator=generator)
         self.optimizer = self._make_optimizer()
+        #: ``fit`` calls skipped because the loss, a gradient or a weight was not finite or
+        #: the loss exceeded ``config.max_loss``; the weights stayed at the last good ones.
+        self.skipped_updates = 0
 
     def _make_optimizer(self) -> torch.optim.Optimizer:
         params = self.model.parameters()
@@ -114,7 +125,12 @@ class QNetwork:
         Args:
             inputs: scaled inputs (M, 3), see :meth:`inputs`.
             epochs, lr: override the config for this call.
-        Returns the mean squared error [Q units^2] before the last step.
+        Returns the mean squared error [Q units^2] before the last step, or NaN when the
+        update was skipped: a non-finite input or target, a non-finite or exploding
+        (> ``config.max_loss``) loss, or a non-finite gradient or weight in any epoch
+        restores the weights and optimiser state from before the call and counts one
+        ``skipped_updates``. A corrupt sample therefore costs one iteration's learning,
+        never the network.
         """
         x = torch.as_tensor(np.asarray(inputs, dtype=float).reshape(-1, 3))
         y = torch.as_tensor(np.asarray(targets, dtype=float).reshape(-1)) / self.config.q_scale
@@ -122,19 +138,58 @@ class QNetwork:
             raise ValueError(f"inputs has {x.shape[0]} rows, targets {y.shape[0]}")
         if x.shape[0] == 0:
             return float("nan")
+        n_epochs = self.config.epochs if epochs is None else _checks.integer("epochs", epochs, 1)
+        if lr is not None:
+            _checks.positive("lr", lr)
+        if not (torch.isfinite(x).all() and torch.isfinite(y).all()):
+            return self._skip(None)
+        # Roll-back point for a divergence in a later epoch (a few hundred floats).
+        snapshot = self._snapshot()
         if lr is not None:
             for group in self.optimizer.param_groups:
-                group["lr"] = _checks.positive("lr", lr)
-        loss = torch.zeros(())
-        for _ in range(self.config.epochs if epochs is None else _checks.integer("epochs", epochs, 1)):
-            self.optimizer.zero_grad()
-            loss = torch.mean((self.model(x)[:, 0] - y) ** 2)
-            loss.backward()
-            self.optimizer.step()
-        if lr is not None:
-            for group in self.optimizer.param_groups:
-                group["lr"] = self.config.lr
-        return float(loss.detach()) * self.config.q_scale**2
+                group["lr"] = lr
+        try:
+            loss_q = math.nan
+            for _ in range(n_epochs):
+                self.optimizer.zero_grad()
+                loss = torch.mean((self.model(x)[:, 0] - y) ** 2)
+                loss_q = float(loss.detach()) * self.config.q_scale**2
+                if not math.isfinite(loss_q) or loss_q > self.config.max_loss:
+                    return self._skip(snapshot)
+                loss.backward()
+                if not all(torch.isfinite(p.grad).all() for p in self.model.parameters()):
+                    return self._skip(snapshot)
+                self.optimizer.step()
+            if not all(torch.isfinite(p).all() for p in self.model.parameters()):
+                return self._skip(snapshot)
+            return loss_q
+        finally:
+            if lr is not None:
+                for group in self.optimizer.param_groups:
+                    group["lr"] = self.config.lr
+
+    def _snapshot(self) -> tuple[list, list]:
+        """Copies of the weights and of the optimiser's per-weight state (Adam's moments and
+        step count). Cloning the tensors directly is ~10x cheaper than deep-copying
+        ``optimizer.state_dict()``, which matters at one fit per control iteration."""
+        params = list(self.model.parameters())
+        return ([p.detach().clone() for p in params],
+                [{k: v.clone() if torch.is_tensor(v) else copy.copy(v)
+                  for k, v in self.optimizer.state.get(p, {}).items()} for p in params])
+
+    def _skip(self, snapshot: tuple[list, list] | None) -> float:
+        """Count a skipped update and put back the weights from before it (if any stepped)."""
+        self.skipped_updates += 1
+        if snapshot is not None:
+            with torch.no_grad():
+                for p, w, st in zip(self.model.parameters(), *snapshot):
+                    p.copy_(w)
+                    p.grad = None
+                    if st:
+                        self.optimizer.state[p] = st
+                    else:  # no state before this fit (first Adam step, plain SGD)
+                        self.optimizer.state.pop(p, None)
+        return math.nan
 
     def state_dict(self) -> dict:
         """Weights, optimiser state and the shape/config needed to rebuild the net."""

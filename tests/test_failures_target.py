@@ -1,0 +1,123 @@
+"""Lost target (issue 7 point 2): with no feature in view the twist is zero, the run ends with
+target_lost after `controller.lost_target_iterations` such iterations (or goes on if a feature
+comes back sooner), the outputs are still written, and partial visibility never reaches IBVS."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vsrl import run as runner
+from vsrl.build import build_episode
+from vsrl.config import load_text
+from vsrl.control import ControlOutput, ServoObservation
+from vsrl.episode import run_episode
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    torch.set_num_threads(1)
+
+
+def episode(extra=""):
+    text = f'[scene]\nplant = "free"\n[rl]\nrehearsal_episodes = 2\n{extra}'
+    return build_episode(load_text(text, "<test>", ['run.rerun="off"']))
+
+
+def occlude(ep, iterations):
+    """An occluder in front of the camera at the given (1-based) iterations: a blank image."""
+    measure = ep.features.measure
+    calls = {"k": 0}
+
+    def occluded(image, oMc, noisy=True):
+        calls["k"] += 1
+        if calls["k"] in iterations:
+            image = np.full_like(image, 255)
+        return measure(image, oMc, noisy)
+
+    ep.features.measure = occluded
+
+
+def test_an_occluder_stops_the_camera_and_the_servo_recovers_when_it_goes():
+    ep = episode("[controller]\nlost_target_iterations = 10\n")
+    hidden = set(range(4, 10))  # 6 iterations, fewer than 10
+    occlude(ep, hidden)
+    result = run_episode(ep, max_iterations=20)
+    a = result.trajectory.arrays()
+    assert result.status == "max_iterations" and result.iterations == 20
+    rows = np.array(sorted(hidden)) - 1
+    assert not a["visible"][rows].any()
+    assert np.all(a["twist"][rows] == 0)
+    assert np.all(a["controller"][rows] != "ibvs")
+    after = np.arange(rows[-1] + 1, 20)
+    assert a["visible"][after].all()  # tracked again once the view is clear
+    assert np.any(a["twist"][after] != 0)  # and servoing again
+
+
+def test_a_long_occlusion_ends_with_target_lost():
+    ep = episode("[controller]\nlost_target_iterations = 5\n")
+    occlude(ep, set(range(3, 100)))
+    result = run_episode(ep, max_iterations=50)
+    assert result.status == "target_lost" and not result.converged
+    assert result.iterations == 2 + 5
+    assert np.all(result.trajectory.arrays()["twist"][2:] == 0)
+
+
+def test_a_twist_that_drives_the_target_out_of_view_ends_with_target_lost():
+    ep = episode("[controller]\nlost_target_iterations = 4\n")
+    turn = np.array([0, 0.0, 0, 0, 0.5, 0])  # 0.5 rad/s about y: ~1.1 deg per iteration
+
+    class Runaway:
+        def compute(self, obs):
+            return ControlOutput(turn.copy(), True, "", {})
+
+    ep.controller = Runaway()
+    result = run_episode(ep, max_iterations=200)
+    a = result.trajectory.arrays()
+    assert result.status == "target_lost"
+    lost = ~a["visible"].any(axis=1)
+    assert lost[-4:].all() and not lost[0]
+    assert np.all(a["twist"][lost] == 0)  # the runaway command is not passed on
+    assert np.all(a["twist"][~lost] == turn)
+
+
+def test_a_run_that_never_sees_the_target_still_writes_its_outputs(tmp_path):
+    out = tmp_path / "out"
+    code = runner.main([str(REPO / "tasks/6_1_1_ideal_qlearning.toml"), "--out", str(out),
+                        "--quiet", "--no-figures", "--rerun", "save",
+                        "--set", 'scene.plant="free"', "--set", "rl.rehearsal_episodes=2",
+                        "--set", "start.rpy_deg=[0.0, 80.0, 0.0]",  # looking away from the target
+                        "--set", "controller.lost_target_iterations=6"])
+    assert code == runner.EXIT_NOT_CONVERGED
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "target_lost" and summary["iterations"] == 6
+    assert summary["min_visible_features"] == 0 and summary["recording_complete"]
+    assert (out / "recording.rrd").stat().st_size > 0
+    assert len((out / "trajectory.csv").read_text().splitlines()) == 1 + 6
+    assert (out / "checkpoint.pt").is_file()
+
+
+def test_partial_visibility_never_reaches_ibvs():
+    ep = episode()
+    hybrid, ibvs = ep.controller, ep.controller.ibvs
+    fed = []
+    compute = ibvs.compute
+    ibvs.compute = lambda obs: fed.append(obs.visible.copy()) or compute(obs)
+    hybrid.step = 2
+    near = ep.uv_desired + 3.0  # inside area 2, error above the tolerance
+    for hidden in ([], [3], [0, 2], [0, 1, 2]):
+        visible = np.ones(4, bool)
+        visible[hidden] = False
+        uv = np.where(visible[:, None], near, np.nan)
+        out = hybrid.compute(ServoObservation(uv=uv, visible=visible, depth=ep.Z_desired.copy()))
+        assert out.info["controller"] == ("ibvs" if not hidden else "nnrl"), hidden
+    assert len(fed) == 1 and fed[0].all()
+    # IBVS alone refuses fewer points than it needs instead of inverting a rank-deficient matrix.
+    visible = np.array([True, True, False, False])
+    out = compute(ServoObservation(uv=np.where(visible[:, None], near, np.nan), visible=visible,
+                                   depth=ep.Z_desired.copy()))
+    assert not out.valid and np.all(out.twist == 0)
