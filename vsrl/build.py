@@ -18,7 +18,8 @@ import torch
 
 from vsrl import control as ctl
 from vsrl.config import ConfigError, TaskConfig
-from vsrl.control.rehearsal import RehearsalConfig, rehearse
+from vsrl.control.rehearsal import RehearsalConfig
+from vsrl.control.rehearsal import rehearse as run_rehearsal
 from vsrl.sim import poses
 from vsrl.sim.task import SceneConfig, make_environment
 from vsrl.vision import (DepthEstimator, ExactFeatures, Intrinsics, PixelNoise, PointTracker,
@@ -159,8 +160,9 @@ def make_nnrl(cfg: TaskConfig, grid: ctl.Grid, area: ctl.Area, uv_desired: np.nd
                               uv_desired=uv_desired)
 
 
-def build_episode(cfg: TaskConfig, source: str = "<config>") -> Episode:
-    """Build the environment and controller; render the desired image to get s* and Z*."""
+def build_episode(cfg: TaskConfig, source: str = "<config>", rehearse: bool = True) -> Episode:
+    """Build the environment and controller; render the desired image to get s* and Z*.
+    `rehearse=False` skips the grid-world warm start (a resumed run loads its network)."""
     seeds = np.random.SeedSequence(cfg.run.seed).spawn(2)
     noise_rng, agent_rng = (np.random.default_rng(s) for s in seeds)
     torch_gen = torch.Generator().manual_seed(cfg.run.seed)
@@ -217,8 +219,8 @@ def build_episode(cfg: TaskConfig, source: str = "<config>") -> Episode:
         nnrl = make_nnrl(cfg, grid, area1, uv_desired, agent_rng, torch_gen)
         # Rehearse toward the smaller area: it is nested in the other, so its policy serves both.
         smaller = min((area1, area2), key=lambda a: a.size_cells[0] * a.size_cells[1])
-        rehearsal = rehearse(nnrl, smaller, tracked, intrinsics_ctrl,
-                             RehearsalConfig(episodes=cfg.rl.rehearsal_episodes,
+        rehearsal = run_rehearsal(nnrl, smaller, tracked, intrinsics_ctrl,
+                             RehearsalConfig(episodes=cfg.rl.rehearsal_episodes if rehearse else 0,
                                              max_steps=cfg.rl.rehearsal_max_steps,
                                              depth_m=float(np.mean(Z_desired))), agent_rng)
         controller = ctl.HybridController(nnrl, ibvs, area1, area2,

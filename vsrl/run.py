@@ -129,7 +129,8 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
     torch.set_num_threads(1)
     (out / "config.toml").write_text(to_toml(cfg))
     try:
-        ep = build_episode(cfg, str(args.task))
+        # A resumed run starts from the checkpoint's network: no rehearsal warm start.
+        ep = build_episode(cfg, str(args.task), rehearse=resume is None)
     except (ConfigError, AssetError, PlantError, ValueError) as err:
         raise BadInput(str(err)) from None
     agent = checkpoint.learning_agent(ep.controller)
