@@ -17,10 +17,6 @@ FAST = ["--quiet", "--rerun", "off", "--no-figures", "--set", 'scene.plant="free
         "--set", "rl.rehearsal_episodes=3"]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    torch.set_num_threads(1)
-
 
 def make_agent(seed=0, hidden=15, grid=(32, 24), n_actions=4):
     net = QNetwork(grid, n_actions, QNetConfig(hidden=hidden), torch.Generator().manual_seed(seed))

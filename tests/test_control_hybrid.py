@@ -12,13 +12,6 @@ from vsrl.control import (IBVS, ActionSet, Area, Grid, HybridConfig, HybridContr
                           NNQLearning, NNRLConfig, NNRLController, NNSarsa)
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """See test_control_learning.py: thread policy is the caller's."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 # -- hybrid ----------------------------------------------------------------------------------

@@ -15,14 +15,6 @@ import torch
 from vsrl.control import (ActionSet, AgentConfig, Area, Grid, NNQLearning, NNRLConfig, NNRLController,
                           NNSarsa, QNetConfig, QNetwork, SampleDatabase, ServoObservation)
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """The tiny full-batch passes lose ~50x to thread contention on 2 busy cores
-    (measured: 197 ms vs 2.9 ms per training pass); thread policy is the caller's."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 SPEED = 4.0

@@ -15,12 +15,6 @@ GRID = Grid(640, 480, 20)
 INTR = Intrinsics.from_fovy(45.0, 640, 480)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def controller(seed, kind="angular", magnitude=math.radians(3.0)):

@@ -15,10 +15,6 @@ from vsrl.control import QNetConfig, QNetwork
 from vsrl.episode import run_episode
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    torch.set_num_threads(1)
-
 
 def net(**cfg):
     return QNetwork((32, 24), 4, QNetConfig(**cfg), torch.Generator().manual_seed(0))

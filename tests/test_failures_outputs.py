@@ -21,10 +21,6 @@ TASK = str(REPO / "tasks/6_1_1_ideal_qlearning.toml")
 FAST = ["--quiet", "--no-figures", "--set", 'scene.plant="free"', "--set", "rl.rehearsal_episodes=2"]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    torch.set_num_threads(1)
-
 
 def test_sigint_stops_the_run_and_writes_every_output(tmp_path):
     out = tmp_path / "out"

@@ -18,10 +18,6 @@ from vsrl.episode import run_episode
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    torch.set_num_threads(1)
-
 
 def episode(extra=""):
     text = f'[scene]\nplant = "free"\n[rl]\nrehearsal_episodes = 2\n{extra}'

@@ -1,0 +1,73 @@
+"""Benchmarks: the timing proxies, the numpy reference network, and short smoke runs of
+`python -m vsrl.bench loop|learning`. No assertion on timings (the machine is shared)."""
+
+import math
+
+import numpy as np
+import torch
+
+from vsrl.bench.common import fill_database
+from vsrl.bench.numpy_qnet import NumpyQNet
+from vsrl.bench.timing import StageTimer
+from vsrl.control import QNetConfig, QNetwork, SampleDatabase
+
+
+class _Thing:
+    def work(self, x):
+        return 2 * x
+
+
+def test_stage_timer_keeps_columns_aligned():
+    t, thing = StageTimer(), _Thing()
+    t.wrap(thing, "work", "work")
+    t.start()
+    t.end_iteration()  # iteration 1: stage not called
+    assert thing.work(3) == 6  # proxies return the wrapped result
+    thing.work(1)
+    t.end_iteration()  # iteration 2: called twice
+    full, work = t.samples["full iteration"], t.samples["work"]
+    assert len(full) == len(work) == 2
+    assert work[0] == 0.0 and work[1] > 0.0
+    assert thing.work.__wrapped__.__self__ is thing
+
+
+def test_numpy_reference_matches_torch_sgd():
+    net = QNetwork((32, 24), 4, QNetConfig(optimizer="sgd", lr=0.05, epochs=3),
+                   torch.Generator().manual_seed(1))
+    ref = NumpyQNet.from_torch(net.model, lr=0.05)
+    rng = np.random.default_rng(0)
+    x = rng.random((50, 3))
+    y = rng.normal(0, 30, 50)
+    assert np.allclose(ref.forward(x) * net.config.q_scale, net.q(x[:, :2] * [31, 23], x[:, 2] * 3))
+    net.fit(x, y)
+    ref.fit(x, y / net.config.q_scale, 3)
+    after = NumpyQNet.from_torch(net.model, lr=0.05)
+    for name in ("W1", "b1", "W2", "b2"):
+        assert np.allclose(getattr(after, name), getattr(ref, name), atol=1e-12), name
+
+
+def test_fill_database_reaches_capacity():
+    db = SampleDatabase(capacity=550)
+    assert fill_database(db, np.random.default_rng(0)) == 550
+
+
+def test_loop_benchmark_smoke(tmp_path):
+    from vsrl.bench.common import DEFAULT_TASK
+    from vsrl.bench.loop import run_loop_benchmark
+
+    r = run_loop_benchmark(DEFAULT_TASK, ["rl.rehearsal_episodes=0"], iterations=6, rerun="save",
+                           bare_repeats=4, out_dir=tmp_path)
+    assert (tmp_path / "bench.rrd").stat().st_size > 0  # logging went to a file
+    for stage in ("render", "physics", "twist mapping", "features", "controller", "training",
+                  "logging", "full iteration"):
+        assert math.isfinite(r.stages_ms[stage]) and r.stages_ms[stage] >= 0, stage
+    assert r.database_size == 550
+    assert r.ratio > 0 and "ratio full iteration" in r.format()
+
+
+def test_learning_cli_smoke(capsys):
+    from vsrl.bench.__main__ import main
+
+    assert main(["learning", "--repeats", "3", "--iteration-ms", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "share of the full iteration" in out and "torch / numpy" in out

@@ -1,0 +1,118 @@
+"""Sweeps: spec expansion and ids, the local and Ray backends on a tiny sweep, resume."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from vsrl.sweeps import spec
+from vsrl.sweeps.results import group_stats, read_records
+
+REPO = Path(__file__).resolve().parents[1]
+
+# Three very short episodes (3 iterations) and one point that fails validation.
+TINY = f"""
+[sweep]
+name = "tiny"
+task = "{REPO / 'tasks' / '6_3_ibvs.toml'}"
+overrides = ["controller.max_iterations=3"]
+
+[levels.controller.ibvs]
+"controller.kind" = "ibvs"
+
+[levels.controller.hybrid_q_learning]
+"controller.kind" = "hybrid"
+"rl.rehearsal_episodes" = 0
+
+[grid]
+"depth.factor" = [1.0, -1.0]
+"""
+
+
+def _write(tmp_path, text=TINY):
+    path = tmp_path / "tiny.toml"
+    path.write_text(text)
+    return path
+
+
+def test_grid_expansion_and_stable_ids(tmp_path):
+    sweep = spec.load(_write(tmp_path))
+    assert len(sweep.points) == 4 and sweep.axes == ["controller", "depth.factor"]
+    again = spec.load(_write(tmp_path))
+    assert [p.id for p in sweep.points] == [p.id for p in again.points]
+    assert len({p.id for p in sweep.points}) == 4
+    assert sweep.points[0].overrides == ("controller.max_iterations=3", 'controller.kind="ibvs"',
+                                         "depth.factor=1.0")
+    assert [p.labels["controller"] for p in spec.select(sweep.points, ["depth.factor=1.0"])] == [
+        "ibvs", "hybrid_q_learning"]
+
+
+def test_shipped_robustness_sweep():
+    sweep = spec.load(REPO / "tasks" / "sweeps" / "robustness.toml")
+    assert len(sweep.points) == 3 * 2 * 3 * 2 * 3 * 20
+    ibvs = [p for p in sweep.points if p.labels["controller"] == "ibvs"]
+    assert {sweep.resolve_task(p.task).name for p in ibvs} == {"6_3_ibvs.toml"}
+    for p in sweep.points[:40]:  # every override is valid config
+        from vsrl.config import load_text
+
+        cfg = load_text(sweep.resolve_task(p.task).read_text(), p.task, list(p.overrides))
+        assert cfg.controller.tolerance_px == max(1.0, 3 * cfg.disturbances.noise_sigma_px)
+
+
+def test_random_mode_is_seeded(tmp_path):
+    text = TINY.replace('name = "tiny"', 'name = "r"\nmode = "random"\nn = 3\nseed = 7') + """
+[random]
+"disturbances.noise_sigma_px" = { uniform = [0.0, 10.0] }
+"run.seed" = { int = [0, 100] }
+"""
+    a = spec.parse(text, tmp_path / "r.toml")
+    b = spec.parse(text, tmp_path / "r.toml")
+    assert len(a.points) == 2 * 2 * 3
+    assert [p.overrides for p in a.points] == [p.overrides for p in b.points]
+
+
+def test_bad_sweep_files_name_the_key(tmp_path):
+    with pytest.raises(spec.SweepError, match="sweep.name"):
+        spec.parse('[sweep]\ntask = "x.toml"\n', tmp_path / "a.toml")
+    with pytest.raises(spec.SweepError, match="sweep.mode"):
+        spec.parse('[sweep]\nname = "a"\ntask = "x.toml"\nmode = "grod"\n', tmp_path / "a.toml")
+
+
+def test_local_backend_runs_records_errors_and_resumes(tmp_path):
+    from vsrl.sweep import main
+
+    path, out = _write(tmp_path), tmp_path / "out"
+    # Interrupted after one point (--limit), then restarted: only the other three run.
+    assert main([str(path), "--out", str(out), "--workers", "2", "--limit", "1", "--quiet"]) == 0
+    assert len(read_records(out)) == 1
+    with open(out / "results.jsonl", "a") as f:
+        f.write('{"id": "torn')  # a line cut by a kill mid-write is ignored
+    assert main([str(path), "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    records = read_records(out)
+    assert len(records) == 4
+    lines = (out / "results.jsonl").read_text().splitlines()
+    assert len([ln for ln in lines if ln.startswith('{"id": "') and ln.endswith("}")]) == 4
+    errors = [r for r in records if r["status"] == "error"]
+    assert len(errors) == 2 and all("depth.factor" in r["error"] for r in errors)
+    assert {r["status"] for r in records if r["status"] != "error"} == {"max_iterations"}
+    # A third start has nothing to do.
+    assert main([str(path), "--out", str(out), "--quiet"]) == 0
+    assert len((out / "results.jsonl").read_text().splitlines()) == len(lines)
+    summary = (out / "summary.md").read_text()
+    assert "| hybrid_q_learning | 2 |" in summary and "| ibvs | 2 |" in summary
+    assert (out / "results.csv").read_text().count("\n") == 5
+    assert group_stats(records)["errors"] == 2
+
+
+def test_ray_backend_on_a_local_instance(tmp_path):
+    pytest.importorskip("ray")
+    from vsrl.sweep import main
+
+    path, out = _write(tmp_path), tmp_path / "out"
+    # One real episode and one failing point: Ray's start-up dominates, keep the rest small.
+    assert main([str(path), "--backend", "ray", "--workers", "2", "--out", str(out),
+                 "--only", "controller=ibvs", "--quiet"]) == 0
+    records = {r["labels"]["depth.factor"]: r for r in read_records(out)}
+    assert records["1.0"]["status"] == "max_iterations", records["1.0"].get("error")
+    assert records["-1.0"]["status"] == "error"
+    assert json.loads((out / "results.jsonl").read_text().splitlines()[0])["host"]
