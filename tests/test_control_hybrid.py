@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-import torch
 
 from test_control_closed_loop import K, UV_DES, Z_DES, Camera
 from test_control_learning import make_agent, train_gridworld

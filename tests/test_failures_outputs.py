@@ -10,7 +10,6 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
 
 from vsrl import checkpoint
 from vsrl import run as runner

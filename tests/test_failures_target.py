@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from vsrl import run as runner
 from vsrl.build import build_episode
