@@ -1,0 +1,67 @@
+"""`python -m vsrl.bench loop|learning [options]`; see `vsrl.bench.loop` and `vsrl.bench.learning`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .common import DEFAULT_TASK
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m vsrl.bench", description=__doc__)
+    sub = p.add_subparsers(dest="which", required=True)
+    for name in ("loop", "learning"):
+        s = sub.add_parser(name)
+        s.add_argument("--task", type=Path, default=DEFAULT_TASK)
+        s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+        s.add_argument("--torch-threads", type=int, default=1)
+        s.add_argument("--json", type=Path, help="also write the report as JSON here")
+    loop = sub.choices["loop"]
+    loop.add_argument("--iterations", type=int, default=600, help="iterations per episode")
+    loop.add_argument("--repeats", type=int, default=1, help="episodes; medians are taken over them")
+    loop.add_argument("--rerun", choices=["save", "off"], default="save",
+                      help="save: log to an .rrd file (temporary folder); off: no logging")
+    loop.add_argument("--jpeg-quality", type=int, default=75, help="0 = raw images")
+    loop.add_argument("--no-fill-db", action="store_true",
+                      help="train on the episode's own database instead of a full one")
+    learning = sub.choices["learning"]
+    learning.add_argument("--repeats", type=int, default=300)
+    learning.add_argument("--iteration-ms", type=float,
+                          help="full iteration to compare with (default: measure it)")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    if args.which == "loop":
+        from .loop import run_loop_benchmark
+
+        reports = [run_loop_benchmark(args.task, args.overrides, iterations=args.iterations,
+                                      rerun=args.rerun, jpeg_quality=args.jpeg_quality or None,
+                                      fill_db=not args.no_fill_db, torch_threads=args.torch_threads)
+                   for _ in range(args.repeats)]
+        for r in reports:
+            print(r.format(), end="\n\n")
+        if len(reports) > 1:
+            print(f"median ratio over {len(reports)} episodes: "
+                  f"{np.median([r.ratio for r in reports]):.2f}")
+        payload = [r.__dict__ for r in reports]
+    else:
+        from .learning import run_learning_benchmark
+
+        r = run_learning_benchmark(args.task, args.overrides, repeats=args.repeats,
+                                   iteration_ms=args.iteration_ms, torch_threads=args.torch_threads)
+        print(r.format())
+        payload = r.__dict__
+    if args.json:
+        args.json.write_text(json.dumps(payload, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""Shared set-up of the benchmarks: environment, threads, the task, a full database."""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_TASK = REPO_ROOT / "tasks" / "6_3_hybrid.toml"
+
+
+def prepare_process(torch_threads: int = 1) -> None:
+    """MUJOCO_GL=egl unless set, and few torch threads: torch's pool fights llvmpipe's render
+    threads on a small machine (DESIGN.md: 12.5 -> 8 ms per iteration with one thread)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    torch.set_num_threads(int(torch_threads))
+
+
+def load_task(path: Path, overrides: list[str]):
+    from vsrl.config import load_text
+
+    return load_text(Path(path).read_text(), str(path), list(overrides))
+
+
+def fill_database(db, rng: np.random.Generator, n: int | None = None) -> int:
+    """Add random distinct transitions until `db` holds `n` samples (default: its capacity),
+    so a training pass works on a full database; returns the number stored."""
+    from vsrl.control.database import Sample
+
+    target = db.capacity if n is None else min(n, db.capacity)
+    ncols, nrows = db.grid_shape
+    rewards = (100.0, 30.0, -30.0, 0.0)
+    for _ in range(50 * target):  # bounded: merges of near-identical samples are rare
+        if len(db) >= target:
+            break
+        s = (int(rng.integers(ncols)), int(rng.integers(nrows)))
+        s_next = (min(ncols - 1, max(0, s[0] + int(rng.integers(-1, 2)))),
+                  min(nrows - 1, max(0, s[1] + int(rng.integers(-1, 2)))))
+        db.add(Sample(s, int(rng.integers(db.n_actions)), float(rng.choice(rewards)), s_next,
+                      int(rng.integers(db.n_actions)), bool(rng.random() < 0.05)))
+    return len(db)
+
+
+def machine() -> str:
+    """One line naming the machine (CPU count, platform, GL backend) and its load average
+    (timings on a shared machine mean little without it)."""
+    load = ", load average %.1f %.1f %.1f" % os.getloadavg() if hasattr(os, "getloadavg") else ""
+    return (f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, "
+            f"{platform.system()} {platform.release()}, Python {platform.python_version()}, "
+            f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}{load}")

@@ -1,0 +1,157 @@
+"""Loop-cost benchmark: the 6.3 hybrid episode timed by stage, against the bare cost of one
+physics control step plus one wrist-camera render in the same process and scene.
+
+Stages (per-iteration medians, ms): render (`task.camera.render`), physics
+(`physics.step(n_sub_steps)`), twist mapping (`plant.apply_twist`: Pinocchio Jacobian + DLS),
+blob detection (`detect_blobs`), tracking (`tracker.update`), depth (PnP), features
+(`features.measure`, all of the feature pipeline), controller (`controller.compute`, which
+trains the network), training (`agent.train`, inside controller), logging
+(`recorder.log_iteration`), env step (`env.step`: physics + mapping + render + observation).
+The full iteration is the wall time between two consecutive iterations of `run_episode`.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .common import fill_database, load_task, machine, prepare_process
+from .timing import StageTimer, time_calls
+
+STAGE_ORDER = ("render", "physics", "twist mapping", "blob detection", "tracking", "depth",
+               "features", "controller", "training", "logging", "env step", "full iteration")
+
+
+@dataclass
+class LoopReport:
+    """Medians [ms] per stage, the bare step + render [ms] and the ratio full / bare."""
+
+    stages_ms: dict
+    bare_ms: float
+    bare_physics_ms: float
+    bare_render_ms: float
+    ratio: float
+    iterations: int
+    status: str
+    database_size: int
+    settings: dict = field(default_factory=dict)
+
+    def format(self) -> str:
+        lines = [f"loop benchmark: {self.settings.get('task')} ({self.iterations} iterations, "
+                 f"status {self.status}, database {self.database_size} samples)",
+                 f"machine: {machine()}",
+                 "settings: " + ", ".join(f"{k}={v}" for k, v in self.settings.items() if k != "task"),
+                 f"{'stage':<16} {'median ms':>10}"]
+        for name in STAGE_ORDER:
+            if name in self.stages_ms:
+                lines.append(f"{name:<16} {self.stages_ms[name]:>10.3f}")
+        other = self.stages_ms["full iteration"] - sum(
+            self.stages_ms.get(k, 0.0) for k in ("env step", "features", "controller", "logging"))
+        lines.append(f"{'rest of loop':<16} {other:>10.3f}  (full - env step - features - controller - logging)")
+        lines += [f"bare physics step {self.bare_physics_ms:.3f} ms + render {self.bare_render_ms:.3f} ms"
+                  f" = {self.bare_ms:.3f} ms (median of step+render pairs)",
+                  f"ratio full iteration / (bare step + render) = {self.ratio:.2f}"]
+        return "\n".join(lines)
+
+
+def bare_step_render(env, repeats: int) -> tuple[float, float, float]:
+    """Median [s] of one control step of physics (n_sub_steps, controls held) plus one render,
+    and of each alone, using the unwrapped methods of the same physics and camera."""
+    physics, camera = env.physics, env.task.camera
+    step = getattr(physics.step, "__wrapped__", physics.step)
+    render = getattr(camera.render, "__wrapped__", camera.render)
+    n_sub = env._n_sub_steps  # dm_control keeps it private; it is what env.step uses
+
+    def both():
+        step(n_sub)
+        render()
+
+    pair = time_calls(both, repeats)
+    phys = time_calls(lambda: step(n_sub), repeats)
+    rend = time_calls(render, repeats)
+    return float(np.median(pair)), float(np.median(phys)), float(np.median(rend))
+
+
+def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 600,
+                       rerun: str = "save", jpeg_quality: int | None = 75, fill_db: bool = True,
+                       bare_repeats: int = 300, torch_threads: int = 1,
+                       out_dir: Path | None = None) -> LoopReport:
+    """Run one episode of `task` with every stage timed; return the report.
+
+    rerun: "save" logs to an .rrd file in `out_dir` (a temporary folder by default), "off"
+    uses the no-op recorder. fill_db: fill the NN-RL database to capacity first, so every
+    iteration trains on the full database (550 samples) instead of the few dozen an episode's
+    first iterations hold.
+    """
+    prepare_process(torch_threads)
+    import vsrl.build as build_mod
+    from vsrl.build import build_episode
+    from vsrl.episode import run_episode
+    from vsrl.telemetry import make_recorder
+
+    cfg = load_task(task, list(overrides) + ['run.rerun="off"', "run.figures=false"])
+    ep = build_episode(cfg, str(task))
+    env = ep.env
+    agent = getattr(getattr(ep.controller, "nnrl", None), "agent", None)
+    if agent is not None and fill_db:
+        fill_database(agent.database, np.random.default_rng(0))
+
+    tmp = None
+    if rerun == "save" and out_dir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="vsrl-bench-")
+        out_dir = Path(tmp.name)
+    recorder = make_recorder(rerun, Path(out_dir) / "bench.rrd" if rerun == "save" else None,
+                             **({"jpeg_quality": jpeg_quality} if rerun != "off" else {}))
+    intr = ep.features.intrinsics
+    recorder.log_setup(image_size=(cfg.scene.width, cfg.scene.height), fu=intr.fu, fv=intr.fv,
+                       u0=intr.u0, v0=intr.v0, grid_cell_px=cfg.rl.cell_px,
+                       areas_px=[("area 1", ep.area1.pixel_rect(ep.grid)),
+                                 ("area 2", ep.area2.pixel_rect(ep.grid))],
+                       desired_uv=ep.uv_desired, target_points_w=env.physics.target_points_w())
+
+    timer = StageTimer()
+    timer.wrap(env.task.camera, "render", "render")
+    timer.wrap(env.physics, "step", "physics")
+    timer.wrap(env.task.plant, "apply_twist", "twist mapping")
+    timer.wrap(env, "step", "env step")
+    timer.wrap(ep.features, "measure", "features")
+    timer.wrap(ep.features.tracker, "update", "tracking")
+    timer.wrap(ep.features.depth, "estimate", "depth")
+    timer.wrap(ep.controller, "compute", "controller")
+    timer.wrap(recorder, "log_iteration", "logging")
+    if agent is not None:
+        timer.wrap(agent, "train", "training")
+    # detect_blobs is a module global of vsrl.build, looked up at call time: time it there.
+    original_detect = build_mod.detect_blobs
+    timer.wrap(build_mod, "detect_blobs", "blob detection")
+    try:
+        bare_before = bare_step_render(env, bare_repeats // 2)
+        timer.start()
+        result = run_episode(ep, max_iterations=iterations, recorder=recorder,
+                             progress=lambda k, e, i: timer.end_iteration())
+        bare_after = bare_step_render(env, bare_repeats // 2)
+    finally:
+        build_mod.detect_blobs = original_detect
+        recorder.close()
+        if tmp is not None:
+            tmp.cleanup()
+    # The first window holds the reset, not a full iteration: drop it.
+    for values in timer.samples.values():
+        del values[:1]
+    stages = timer.medians_ms()
+    bare = 1e3 * float(np.median([bare_before[0], bare_after[0]]))
+    report = LoopReport(
+        stages_ms=stages, bare_ms=bare,
+        bare_physics_ms=1e3 * float(np.median([bare_before[1], bare_after[1]])),
+        bare_render_ms=1e3 * float(np.median([bare_before[2], bare_after[2]])),
+        ratio=stages["full iteration"] / bare, iterations=result.iterations, status=result.status,
+        database_size=len(agent.database) if agent is not None else 0,
+        settings={"task": str(task), "size": f"{cfg.scene.width}x{cfg.scene.height}",
+                  "offsamples": int(env.physics.model.vis.quality.offsamples),
+                  "torch_threads": torch_threads, "rerun": rerun,
+                  "jpeg_quality": jpeg_quality if rerun != "off" else None,
+                  "fill_db": fill_db, "overrides": list(overrides)})
+    return report

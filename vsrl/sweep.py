@@ -1,0 +1,157 @@
+"""Command line: `python -m vsrl.sweep SWEEP.toml [--backend local|ray] [--workers N]
+[--out DIR] [--only AXIS=LABEL[,LABEL]] [--set KEY=VALUE] [--limit N] [--retry-errors]
+[--ray-address ADDR] [--summarize-only]`.
+
+Runs every point of a sweep (one episode each, rerun off, no figures), appends a JSON line per
+finished point to OUT/results.jsonl and rebuilds OUT/results.csv and OUT/summary.md from it.
+Restarting the same command resumes: points whose id is already in results.jsonl are skipped.
+The sweep file format is described in `vsrl.sweeps.spec`. Exit codes: 0 done (even if some
+points failed: they are recorded as status "error"), 2 bad input, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from vsrl.sweeps import results as res  # noqa: E402 - after MUJOCO_GL
+from vsrl.sweeps import spec  # noqa: E402
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m vsrl.sweep", description=__doc__.split("\n\n")[0])
+    p.add_argument("sweep", type=Path, help="sweep file (TOML), e.g. tasks/sweeps/robustness.toml")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2)),
+                   help="parallel episodes (local processes, or CPUs of a local Ray instance)")
+    p.add_argument("--out", type=Path, help="output folder (default: sweep.out or logs/sweeps/<name>)")
+    p.add_argument("--only", action="append", default=[], metavar="AXIS=LABELS",
+                   help="run only points whose AXIS label is one of LABELS (comma-separated)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra override for every point (changes the point ids)")
+    p.add_argument("--limit", type=int, help="run at most N of the pending points")
+    p.add_argument("--retry-errors", action="store_true", help="run points recorded as errors again")
+    p.add_argument("--ray-address", help="existing Ray cluster (e.g. auto, ray://host:10001)")
+    p.add_argument("--ray-working-dir", help="code folder to ship to a remote Ray cluster")
+    p.add_argument("--note", default="", help="line added to summary.md (e.g. 'reduced run')")
+    p.add_argument("--summarize-only", action="store_true", help="only rebuild results.csv / summary.md")
+    p.add_argument("--quiet", action="store_true")
+    return p.parse_args(argv)
+
+
+def make_jobs(sweep: spec.Sweep, points: list[spec.Point], extra: list[str]) -> list[dict]:
+    texts: dict[str, tuple[str, str]] = {}
+    jobs = []
+    for pt in points:
+        if pt.task not in texts:
+            path = sweep.resolve_task(pt.task)
+            texts[pt.task] = (str(path), path.read_text())
+        full = spec.Point(pt.labels, pt.task, pt.overrides + tuple(extra))
+        jobs.append({"id": full.id, "labels": pt.labels, "task": pt.task,
+                     "task_text": texts[pt.task][1], "overrides": list(full.overrides)})
+    return jobs
+
+
+def out_dir(sweep: spec.Sweep, args) -> Path:
+    if args.out is not None:
+        return args.out
+    if sweep.out is not None:
+        return sweep.out if sweep.out.is_absolute() else REPO_ROOT / sweep.out
+    return REPO_ROOT / "logs" / "sweeps" / sweep.name
+
+
+def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str = "") -> list[dict]:
+    """Rebuild results.csv and summary.md from every record in results.jsonl."""
+    from vsrl.bench.common import machine
+
+    records = res.read_records(out)
+    total = len(sweep.points)
+    res.write_csv(records, out / "results.csv", sweep.axes)
+    (out / "summary.md").write_text(res.summary_markdown(records, name=sweep.name, axes=sweep.axes,
+                                                         total=total, machine=machine(), note=note,
+                                                         selection=selection))
+    return records
+
+
+def _selection(args) -> str:
+    parts = [f"--only {o}" for o in args.only] + [f"--set {o}" for o in args.overrides]
+    return " ".join(parts)
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        sweep = spec.load(args.sweep)
+        points = spec.select(sweep.points, args.only)
+        jobs = make_jobs(sweep, points, args.overrides)
+    except (spec.SweepError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.backend == "ray" and not args.summarize_only:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            print("error: the ray backend needs `pip install 'vsrl[ray]'`", file=sys.stderr)
+            return 2
+    out = out_dir(sweep, args)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.summarize_only:
+        rebuild_tables(out, sweep, args.note, _selection(args))
+        print(f"summary: {out / 'summary.md'}")
+        return 0
+
+    finished = {r["id"]: r for r in res.read_records(out)}
+    pending = [j for j in jobs if j["id"] not in finished
+               or (args.retry_errors and finished[j["id"]].get("status") == "error")]
+    if args.limit is not None:
+        pending = pending[:args.limit]
+    if not args.quiet:
+        print(f"sweep {sweep.name}: {len(jobs)} points, {len(jobs) - len(pending)} already done or "
+              f"skipped, {len(pending)} to run on {args.backend} x {args.workers}; out {out}")
+
+    from tqdm import tqdm
+
+    log = res.ResultLog(out)
+    bar = tqdm(total=len(pending), disable=args.quiet, unit="ep", desc=sweep.name, dynamic_ncols=True)
+    counts = {"ok": 0, "err": 0}
+
+    def on_result(record: dict) -> None:
+        if record.get("status") == "interrupted":  # Ctrl-C reached the worker: not finished
+            return
+        log.append(record)
+        counts["err" if record.get("status") == "error" else "ok"] += 1
+        bar.update(1)
+        bar.set_postfix(counts)
+
+    code = 0
+    try:
+        if args.backend == "local":
+            from vsrl.sweeps.backends import run_local
+
+            run_local(pending, on_result, args.workers)
+        else:
+            from vsrl.sweeps.backends import run_ray
+
+            run_ray(pending, on_result, args.workers, address=args.ray_address,
+                    working_dir=args.ray_working_dir)
+    except KeyboardInterrupt:
+        code = 130
+        print("\ninterrupted: finished points are saved; run the same command to resume",
+              file=sys.stderr)
+    finally:
+        bar.close()
+        log.close()
+        rebuild_tables(out, sweep, args.note, _selection(args))
+    if not args.quiet:
+        print(f"results: {out / 'results.csv'}\nsummary: {out / 'summary.md'}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

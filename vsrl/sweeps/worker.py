@@ -1,0 +1,79 @@
+"""One sweep point = one episode, run in a worker process (local pool or Ray task).
+
+The worker gets the task file's text (so a remote Ray node needs no copy of it), runs with
+rerun off and no figures, and always returns a record: an exception becomes status "error"
+with its message, never a crashed sweep.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import time
+import traceback
+
+METRICS = ("iterations", "final_error_norm_px", "iterations_with_lost_features",
+           "min_visible_features", "camera_path_length_m", "final_position_error_m",
+           "final_orientation_error_deg", "rl_active_fraction", "step1_end_iteration")
+
+
+def init_process() -> None:
+    """Per-process set-up: EGL rendering, and one torch thread (torch's pool fights the
+    llvmpipe renderer's threads, DESIGN.md)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def controller_name(cfg) -> str:
+    return "ibvs" if cfg.controller.kind == "ibvs" else f"hybrid_{cfg.rl.algorithm}"
+
+
+def run_point(job: dict) -> dict:
+    """job: id, labels, task (path as written), task_text, overrides (list of key=value).
+    Returns a JSON-ready record (see `METRICS`) with status, converged and wall_time_s."""
+    init_process()
+    record = {"id": job["id"], "labels": job["labels"], "task": job["task"],
+              "overrides": list(job["overrides"]), "host": platform.node(), "pid": os.getpid()}
+    t0 = time.perf_counter()
+    ep = None
+    try:
+        from vsrl.build import build_episode
+        from vsrl.config import load_text
+        from vsrl.episode import run_episode
+        from vsrl.telemetry import summarize, to_jsonable
+
+        cfg = load_text(job["task_text"], job["task"],
+                        list(job["overrides"]) + ['run.rerun="off"', "run.figures=false"])
+        record.update(controller=controller_name(cfg), seed=cfg.run.seed)
+        ep = build_episode(cfg, job["task"])
+        result = run_episode(ep, max_iterations=cfg.controller.max_iterations)
+        s = summarize(result.trajectory, task=cfg.task.name, controller=record["controller"],
+                      seed=cfg.run.seed, status=result.status, converged=result.converged,
+                      desired_xyz_o=cfg.desired.position, desired_rpy_deg_o=cfg.desired.rpy_deg,
+                      wall_time_s=result.wall_time_s)
+        record.update(status=result.status, converged=bool(result.converged), error="",
+                      **{k: to_jsonable(s.get(k)) for k in METRICS})
+    except Exception as exc:  # noqa: BLE001 - a failing point is recorded, the sweep goes on
+        record.update(status="error", converged=False,
+                      error=f"{type(exc).__name__}: {exc}",
+                      traceback=traceback.format_exc(limit=5))
+    finally:
+        _free(ep)
+    record["wall_time_s"] = time.perf_counter() - t0
+    record["finished_at"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return record
+
+
+def _free(ep) -> None:
+    """Release the renderer and physics now: a worker runs many episodes, and EGL contexts
+    left to the garbage collector pile up (and complain at exit)."""
+    if ep is None:
+        return
+    try:
+        ep.env.task.camera.close()
+        ep.env.physics.free()
+    except Exception:  # noqa: BLE001 - best effort
+        pass
