@@ -152,6 +152,8 @@ class ControllerSection(Section):
 class RunSection(Section):
     seed: Annotated[int, Field(ge=0)] = 0
     rerun: Literal["off", "save", "spawn"] = "save"
+    jpeg_quality: Annotated[int, Field(ge=1, le=100)] = 75  # images in the recording
+    image_every: PositiveInt = 1  # log the camera image every n-th iteration (cheaper logging)
     figures: bool = True
 
 

@@ -147,7 +147,9 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
         resumed = {"resumed_from": str(args.resume), "database_size_at_start": len(agent.database)}
 
     rec_mode = cfg.run.rerun
-    recorder = make_recorder(rec_mode, out / "recording.rrd" if rec_mode == "save" else None)
+    recorder = make_recorder(rec_mode, out / "recording.rrd" if rec_mode == "save" else None,
+                             **({} if rec_mode == "off" else {"jpeg_quality": cfg.run.jpeg_quality,
+                                                              "image_every": cfg.run.image_every}))
     intr = ep.features.intrinsics
     areas = [("area 1", ep.area1.pixel_rect(ep.grid)), ("area 2", ep.area2.pixel_rect(ep.grid))]
     recorder.log_setup(image_size=(cfg.scene.width, cfg.scene.height), fu=intr.fu, fv=intr.fv,
