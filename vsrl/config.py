@@ -7,7 +7,6 @@ quantities in pixels. Only `run.py` reads files; this module parses text and dic
 
 from __future__ import annotations
 
-import math
 import tomllib
 from typing import Annotated, Any, Literal
 
@@ -317,6 +316,3 @@ def load_text(text: str, source: str = "<config>", overrides: list[str] | None =
         raw = apply_overrides(raw, overrides)
     return validate(raw, source)
 
-
-def finite_or_none(x: float) -> float | None:
-    return x if math.isfinite(x) else None
