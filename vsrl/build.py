@@ -23,7 +23,7 @@ from vsrl.control.rehearsal import rehearse as run_rehearsal
 from vsrl.sim import poses
 from vsrl.sim.task import SceneConfig, make_environment
 from vsrl.vision import (DepthEstimator, ExactFeatures, Intrinsics, PixelNoise, PointTracker,
-                         detect_blobs)
+                         detect_blobs, transform_points)
 
 
 @dataclass
@@ -46,7 +46,7 @@ class FeaturePipeline:
 
     def seed(self, oMc: np.ndarray) -> None:
         """Seed identities from the raw projection at a known pose (points may be off-image)."""
-        P_c = (poses.inverse(oMc) @ np.c_[self.points_o, np.ones(len(self.points_o))].T).T[:, :3]
+        P_c = transform_points(poses.inverse(oMc), self.points_o)
         in_front = P_c[:, 2] > 1e-6
         pred = np.full((len(P_c), 2), np.nan)
         pred[in_front] = self.intrinsics.project(P_c[in_front])
@@ -70,7 +70,7 @@ class FeaturePipeline:
         return out
 
     def true_depth(self, oMc: np.ndarray) -> np.ndarray:
-        return (poses.inverse(oMc) @ np.c_[self.points_o, np.ones(len(self.points_o))].T)[2]
+        return transform_points(poses.inverse(oMc), self.points_o)[:, 2]
 
     def measure(self, image: np.ndarray, oMc: np.ndarray, noisy: bool = True):
         """(uv (N,2) measured with noise, visible (N,), Z_hat (N,), uv_clean (N,2))."""
@@ -177,7 +177,7 @@ def build_episode(cfg: TaskConfig, source: str = "<config>", rehearse: bool = Tr
     intrinsics_ctrl = intrinsics.with_errors(*cfg.disturbances.calibration)
     wMo = physics.paper_world_pose()
     points_w = physics.target_points_w()
-    points_o = (poses.inverse(wMo) @ np.c_[points_w, np.ones(len(points_w))].T).T[:, :3]
+    points_o = transform_points(poses.inverse(wMo), points_w)
 
     f = cfg.features
     pipeline = FeaturePipeline(

@@ -173,7 +173,10 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
             bar.set_postfix(err=f"{enorm:.1f}px", step=info["step"], ctrl=info["controller"])
 
     try:
-        result = run_episode(ep, max_iterations=cfg.controller.max_iterations, recorder=recorder,
+        # With recording off, pass no recorder: the loop then skips the per-iteration arm
+        # kinematics and pose products that only the recorder consumes.
+        result = run_episode(ep, max_iterations=cfg.controller.max_iterations,
+                             recorder=None if rec_mode == "off" else recorder,
                              progress=progress, should_stop=lambda: interrupted["flag"])
     finally:
         signal.signal(signal.SIGINT, previous)

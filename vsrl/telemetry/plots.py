@@ -82,36 +82,32 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _camera_pose(t, a):
-    fig, (ax_p, ax_o) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
-    for k, name in enumerate(_XYZ):
-        ax_p.plot(t, a["camera_xyz_o"][:, k], label=name)
-    for k, name in enumerate(("roll", "pitch", "yaw")):
-        ax_o.plot(t, a["camera_rpy_deg_o"][:, k], label=name)
-    ax_p.set_ylabel("position [m]")
-    ax_o.set_ylabel("orientation [deg]")
-    ax_o.set_xlabel("time [s]")
-    ax_p.set_title("Camera pose in frame o")
-    for ax in (ax_p, ax_o):
+def _two_panels(t, top, bottom, ylabels, title):
+    """Two stacked time plots sharing the time axis; top/bottom: [(label, series), ...]."""
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
+    for ax, series, ylabel in zip(axes, (top, bottom), ylabels):
+        for name, values in series:
+            ax.plot(t, values, label=name)
+        ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend(loc="best")
+    axes[1].set_xlabel("time [s]")
+    axes[0].set_title(title)
     return fig
+
+
+def _camera_pose(t, a):
+    return _two_panels(
+        t, [(n, a["camera_xyz_o"][:, k]) for k, n in enumerate(_XYZ)],
+        [(n, a["camera_rpy_deg_o"][:, k]) for k, n in enumerate(("roll", "pitch", "yaw"))],
+        ("position [m]", "orientation [deg]"), "Camera pose in frame o")
 
 
 def _camera_velocity(t, a):
-    fig, (ax_v, ax_w) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
-    for k, name in enumerate(("vx", "vy", "vz")):
-        ax_v.plot(t, a["twist"][:, k], label=name)
-    for k, name in enumerate(("wx", "wy", "wz")):
-        ax_w.plot(t, np.rad2deg(a["twist"][:, 3 + k]), label=name)
-    ax_v.set_ylabel("linear velocity [m/s]")
-    ax_w.set_ylabel("angular velocity [deg/s]")
-    ax_w.set_xlabel("time [s]")
-    ax_v.set_title("Camera twist (optical frame)")
-    for ax in (ax_v, ax_w):
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best")
-    return fig
+    return _two_panels(
+        t, [(n, a["twist"][:, k]) for k, n in enumerate(("vx", "vy", "vz"))],
+        [(n, np.rad2deg(a["twist"][:, 3 + k])) for k, n in enumerate(("wx", "wy", "wz"))],
+        ("linear velocity [m/s]", "angular velocity [deg/s]"), "Camera twist (optical frame)")
 
 
 def _image_trajectories(a, image_size, desired_uv, areas_px):
