@@ -72,7 +72,7 @@ def config(plant="free", extra=""):
 def test_skipped_updates_are_counted_in_the_episode_result():
     ep = build_episode(config())
     agent = learning_agent(ep.controller)
-    real = agent.td_targets
+    real = agent._td_targets  # what every training pass calls
     calls = {"n": 0}
 
     def sometimes_nan(*args):
@@ -80,7 +80,7 @@ def test_skipped_updates_are_counted_in_the_episode_result():
         y = real(*args)
         return y * np.nan if calls["n"] % 4 == 0 else y  # every 4th training pass is corrupt
 
-    agent.td_targets = sometimes_nan
+    agent._td_targets = sometimes_nan
     result = run_episode(ep, max_iterations=20)
     assert result.status == "max_iterations" and result.iterations == 20
     n_passes = calls["n"]  # one per iteration once the database has samples
@@ -102,6 +102,8 @@ def test_physics_error_stops_before_the_controller_sees_the_reset_state():
     train = agent.train
     trained = []
     agent.train = lambda: trained.append(len(seen)) or train()
+    start = agent.train_in_background  # the default (rl.background_training) starts passes
+    agent.train_in_background = lambda: trained.append(len(seen)) or start()
 
     def progress(k, enorm, info):
         if k == 6:  # blow up the arm during the 6th step: MuJoCo warns and resets its state

@@ -45,6 +45,34 @@ def test_grid_expansion_and_stable_ids(tmp_path):
                                          "depth.factor=1.0")
     assert [p.labels["controller"] for p in spec.select(sweep.points, ["depth.factor=1.0"])] == [
         "ibvs", "hybrid_q_learning"]
+    # The last axis varies slowest: the first half of the run covers every controller.
+    assert [p.labels["controller"] for p in sweep.points[:2]] == ["ibvs", "hybrid_q_learning"]
+    # Results are stored under an id that also covers the task file's content.
+    pt = sweep.points[0]
+    assert pt.run_id("a") == pt.run_id("a") != pt.run_id("a edited") != pt.id
+
+
+def test_editing_the_task_file_reruns_its_points_and_drops_old_results(tmp_path):
+    from vsrl.sweep import main
+
+    task = tmp_path / "task.toml"
+    task.write_text((REPO / "tasks" / "6_3_ibvs.toml").read_text())
+    path = _write(tmp_path, f"""
+[sweep]
+name = "edit"
+task = "{task}"
+overrides = ["controller.max_iterations=2", 'controller.kind="ibvs"']
+[grid]
+"run.seed" = [0, 1]
+""")
+    out = tmp_path / "out"
+    assert main([str(path), "--out", str(out), "--quiet"]) == 0
+    assert len(read_records(out)) == 2
+    task.write_text(task.read_text() + "\n# edited\n")
+    assert main([str(path), "--out", str(out), "--quiet"]) == 0
+    assert len(read_records(out)) == 4  # both points ran again; the old records stay on disk
+    summary = (out / "summary.md").read_text()
+    assert "2 older records" in summary and "| ibvs | 2 |" in summary
 
 
 def test_shipped_robustness_sweep():

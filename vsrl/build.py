@@ -156,7 +156,8 @@ def make_nnrl(cfg: TaskConfig, grid: ctl.Grid, area: ctl.Area, uv_desired: np.nd
     agent = agent_cls(qnet, database, ctl.AgentConfig(alpha=rl.alpha, gamma=rl.gamma, epsilon=rl.epsilon), rng)
     return ctl.NNRLController(agent, grid, area, actions,
                               ctl.NNRLConfig(hold=rl.hold, hold_iterations=rl.hold_iterations,
-                                             max_hold=rl.max_hold, tracked_index=rl.tracked_index),
+                                             max_hold=rl.max_hold, tracked_index=rl.tracked_index,
+                                             background_training=rl.background_training),
                               uv_desired=uv_desired)
 
 
@@ -201,6 +202,8 @@ def build_episode(cfg: TaskConfig, source: str = "<config>", rehearse: bool = Tr
         Z_desired = pipeline.true_depth(oMc_d) * cfg.depth.factor
     desired_image = ts.observation["image"]
     env.task.set_start_pose(cfg.start.position, cfg.start.rpy_deg)
+    # Exact features need no pixels: render only if something will show the images.
+    env.task.render_images = f.source == "pixels" or cfg.run.rerun != "off"
 
     grid = ctl.Grid(cfg.scene.width, cfg.scene.height, cfg.rl.cell_px)
     tracked = uv_desired[cfg.rl.tracked_index]

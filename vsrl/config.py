@@ -137,6 +137,9 @@ class RLSection(Section):
     # Warm start on the grid world before the servo (vsrl.control.rehearsal); 0 = from scratch.
     rehearsal_episodes: Annotated[int, Field(ge=0)] = 20
     rehearsal_max_steps: PositiveInt = 60
+    # Train on a worker thread while the environment steps and renders; same run, less wall
+    # time (vsrl.control.agents.NNAgent.train_in_background).
+    background_training: bool = True
     database: DatabaseSection = DatabaseSection()
     network: NetworkSection = NetworkSection()
 

@@ -53,7 +53,7 @@ def make_jobs(sweep: spec.Sweep, points: list[spec.Point], extra: list[str]) -> 
             path = sweep.resolve_task(pt.task)
             texts[pt.task] = (str(path), path.read_text())
         full = spec.Point(pt.labels, pt.task, pt.overrides + tuple(extra))
-        jobs.append({"id": full.id, "labels": pt.labels, "task": pt.task,
+        jobs.append({"id": full.run_id(texts[pt.task][1]), "labels": pt.labels, "task": pt.task,
                      "task_text": texts[pt.task][1], "overrides": list(full.overrides)})
     return jobs
 
@@ -66,11 +66,20 @@ def out_dir(sweep: spec.Sweep, args) -> Path:
     return REPO_ROOT / "logs" / "sweeps" / sweep.name
 
 
-def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str = "") -> list[dict]:
-    """Rebuild results.csv and summary.md from every record in results.jsonl."""
+def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str = "",
+                   current_ids: set[str] | None = None) -> list[dict]:
+    """Rebuild results.csv and summary.md from the records in results.jsonl; with
+    `current_ids`, only from those (records of points whose task file has changed since
+    stay in results.jsonl but are left out, and the note says how many)."""
     from vsrl.bench.common import machine
 
     records = res.read_records(out)
+    if current_ids is not None:
+        stale = [r for r in records if r["id"] not in current_ids]
+        records = [r for r in records if r["id"] in current_ids]
+        if stale:
+            note = (note + " " if note else "") + (
+                f"{len(stale)} older records (task files edited since) are left out.")
     total = len(sweep.points)
     res.write_csv(records, out / "results.csv", sweep.axes)
     (out / "summary.md").write_text(res.summary_markdown(records, name=sweep.name, axes=sweep.axes,
@@ -90,6 +99,7 @@ def main(argv=None) -> int:
         sweep = spec.load(args.sweep)
         points = spec.select(sweep.points, args.only)
         jobs = make_jobs(sweep, points, args.overrides)
+        current_ids = {j["id"] for j in make_jobs(sweep, sweep.points, args.overrides)}
     except (spec.SweepError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -102,7 +112,7 @@ def main(argv=None) -> int:
     out = out_dir(sweep, args)
     out.mkdir(parents=True, exist_ok=True)
     if args.summarize_only:
-        rebuild_tables(out, sweep, args.note, _selection(args))
+        rebuild_tables(out, sweep, args.note, _selection(args), current_ids)
         print(f"summary: {out / 'summary.md'}")
         return 0
 
@@ -147,7 +157,7 @@ def main(argv=None) -> int:
     finally:
         bar.close()
         log.close()
-        rebuild_tables(out, sweep, args.note, _selection(args))
+        rebuild_tables(out, sweep, args.note, _selection(args), current_ids)
     if not args.quiet:
         print(f"results: {out / 'results.csv'}\nsummary: {out / 'summary.md'}")
     return code

@@ -29,6 +29,8 @@ def parse_args(argv):
     loop.add_argument("--jpeg-quality", type=int, default=75, help="0 = raw images")
     loop.add_argument("--no-fill-db", action="store_true",
                       help="train on the episode's own database instead of a full one")
+    loop.add_argument("--foreground", action="store_true",
+                      help="train and write the log inside the loop instead of on worker threads")
     learning = sub.choices["learning"]
     learning.add_argument("--repeats", type=int, default=300)
     learning.add_argument("--iteration-ms", type=float,
@@ -43,7 +45,8 @@ def main(argv=None) -> int:
 
         reports = [run_loop_benchmark(args.task, args.overrides, iterations=args.iterations,
                                       rerun=args.rerun, jpeg_quality=args.jpeg_quality or None,
-                                      fill_db=not args.no_fill_db, torch_threads=args.torch_threads)
+                                      fill_db=not args.no_fill_db, torch_threads=args.torch_threads,
+                                      background=not args.foreground)
                    for _ in range(args.repeats)]
         for r in reports:
             print(r.format(), end="\n\n")

@@ -5,8 +5,13 @@ Stages (per-iteration medians, ms): render (`task.camera.render`), physics
 (`physics.step(n_sub_steps)`), twist mapping (`plant.apply_twist`: Pinocchio Jacobian + DLS),
 blob detection (`detect_blobs`), tracking (`tracker.update`), depth (PnP), features
 (`features.measure`, all of the feature pipeline), controller (`controller.compute`, which
-trains the network), training (`agent.train`, inside controller), logging
-(`recorder.log_iteration`), env step (`env.step`: physics + mapping + render + observation).
+starts or runs the training pass), training (one pass: targets + fit, `agent._train_on`),
+waiting for training (`agent.wait`: the loop blocked on a background pass), logging
+(`recorder.log_iteration`, the loop's share), log writer (the recorder's writer thread: JPEG
+encoding and rerun calls), env step (`env.step`: physics + mapping + render + observation).
+With background training and logging (the defaults), "training" and "log writer" run on
+worker threads during the env step: they cost the loop only what shows in "waiting for
+training", "logging" and a slower render when the cores are shared.
 The full iteration is the wall time between two consecutive iterations of `run_episode`.
 """
 
@@ -22,7 +27,8 @@ from .common import fill_database, load_task, machine, prepare_process
 from .timing import StageTimer, time_calls
 
 STAGE_ORDER = ("render", "physics", "twist mapping", "blob detection", "tracking", "depth",
-               "features", "controller", "training", "logging", "env step", "full iteration")
+               "features", "controller", "training", "waiting for training", "logging",
+               "log writer", "env step", "full iteration")
 
 
 @dataclass
@@ -78,13 +84,14 @@ def bare_step_render(env, repeats: int) -> tuple[float, float, float]:
 def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 600,
                        rerun: str = "save", jpeg_quality: int | None = 75, fill_db: bool = True,
                        bare_repeats: int = 300, torch_threads: int = 1,
-                       out_dir: Path | None = None) -> LoopReport:
+                       background: bool = True, out_dir: Path | None = None) -> LoopReport:
     """Run one episode of `task` with every stage timed; return the report.
 
     rerun: "save" logs to an .rrd file in `out_dir` (a temporary folder by default), "off"
     uses the no-op recorder. fill_db: fill the NN-RL database to capacity first, so every
     iteration trains on the full database (550 samples) instead of the few dozen an episode's
-    first iterations hold.
+    first iterations hold. background: train and write the log on worker threads
+    (`rl.background_training`, `RerunRecorder(background=...)`); False does both in the loop.
     """
     prepare_process(torch_threads)
     import vsrl.build as build_mod
@@ -92,7 +99,8 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
     from vsrl.episode import run_episode
     from vsrl.telemetry import make_recorder
 
-    cfg = load_task(task, list(overrides) + ['run.rerun="off"', "run.figures=false"])
+    cfg = load_task(task, list(overrides) + ['run.rerun="off"', "run.figures=false",
+                                             f"rl.background_training={str(background).lower()}"])
     ep = build_episode(cfg, str(task))
     env = ep.env
     agent = getattr(getattr(ep.controller, "nnrl", None), "agent", None)
@@ -104,7 +112,8 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
         tmp = tempfile.TemporaryDirectory(prefix="vsrl-bench-")
         out_dir = Path(tmp.name)
     recorder = make_recorder(rerun, Path(out_dir) / "bench.rrd" if rerun == "save" else None,
-                             **({"jpeg_quality": jpeg_quality} if rerun != "off" else {}))
+                             **({"jpeg_quality": jpeg_quality, "background": background}
+                                if rerun != "off" else {}))
     intr = ep.features.intrinsics
     recorder.log_setup(image_size=(cfg.scene.width, cfg.scene.height), fu=intr.fu, fv=intr.fv,
                        u0=intr.u0, v0=intr.v0, grid_cell_px=cfg.rl.cell_px,
@@ -122,8 +131,11 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
     timer.wrap(ep.features.depth, "estimate", "depth")
     timer.wrap(ep.controller, "compute", "controller")
     timer.wrap(recorder, "log_iteration", "logging")
+    if rerun != "off":
+        timer.wrap(recorder, "_iteration_job", "log writer")
     if agent is not None:
-        timer.wrap(agent, "train", "training")
+        timer.wrap(agent, "_train_on", "training")
+        timer.wrap(agent, "wait", "waiting for training")
     # detect_blobs is a module global of vsrl.build, looked up at call time: time it there.
     original_detect = build_mod.detect_blobs
     timer.wrap(build_mod, "detect_blobs", "blob detection")
@@ -153,5 +165,5 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
                   "offsamples": int(env.physics.model.vis.quality.offsamples),
                   "torch_threads": torch_threads, "rerun": rerun,
                   "jpeg_quality": jpeg_quality if rerun != "off" else None,
-                  "fill_db": fill_db, "overrides": list(overrides)})
+                  "fill_db": fill_db, "background": background, "overrides": list(overrides)})
     return report

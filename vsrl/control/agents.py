@@ -14,7 +14,9 @@ current network. The two agents differ only in the bootstrap term.
 from __future__ import annotations
 
 import math
+import os
 from abc import ABC, abstractmethod
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +24,27 @@ import numpy as np
 from . import _checks
 from .database import Sample, SampleDatabase
 from .qnet import QNetwork
+
+# One worker thread per process runs background training passes (see
+# NNAgent.train_in_background); a forked child (process-pool sweeps) must not inherit the
+# parent's executor, whose thread does not exist in the child.
+_trainer: ThreadPoolExecutor | None = None
+
+
+def _training_thread() -> ThreadPoolExecutor:
+    global _trainer
+    if _trainer is None:
+        _trainer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vsrl-train")
+    return _trainer
+
+
+def _forget_trainer() -> None:
+    global _trainer
+    _trainer = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_trainer)
 
 
 @dataclass(frozen=True)
@@ -61,14 +84,31 @@ class NNAgent(ABC):
                  rng: np.random.Generator):
         if database.grid_shape != (qnet.ncols, qnet.nrows) or database.n_actions != qnet.n_actions:
             raise ValueError("database and qnet disagree on grid shape or number of actions")
-        self.qnet = qnet
+        self._qnet = qnet
         self.database = database
         self.config = config
         self.rng = rng
+        self._pending: Future | None = None
+        #: Loss [Q units^2] of the most recent finished training pass (NaN before the first).
+        self.last_loss = math.nan
+
+    @property
+    def qnet(self) -> QNetwork:
+        """The Q network, after any background training pass has finished."""
+        self.wait()
+        return self._qnet
+
+    def wait(self) -> float:
+        """Finish the background training pass, if one runs; returns ``last_loss``.
+        Re-raises an exception raised inside the pass."""
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            self.last_loss = pending.result()
+        return self.last_loss
 
     @property
     def n_actions(self) -> int:
-        return self.qnet.n_actions
+        return self._qnet.n_actions  # fixed at construction: no need to wait
 
     def q_values(self, cell: tuple[int, int]) -> np.ndarray:
         """Q(cell, a) for every action, shape (n_actions,)."""
@@ -95,6 +135,10 @@ class NNAgent(ABC):
     def td_targets(self, s_next: np.ndarray, a_next: np.ndarray, r: np.ndarray,
                    terminal: np.ndarray) -> np.ndarray:
         """TD targets (M,) [Q units] for arrays of samples (see module docstring)."""
+        self.wait()
+        return self._td_targets(s_next, a_next, r, terminal)
+
+    def _td_targets(self, s_next, a_next, r, terminal) -> np.ndarray:
         r = np.asarray(r, dtype=float)
         terminal = np.asarray(terminal, dtype=bool)
         boot = np.zeros_like(r)
@@ -110,10 +154,14 @@ class NNAgent(ABC):
 
     def regression_targets(self) -> tuple[np.ndarray, np.ndarray]:
         """Network inputs (M, 3) and regression targets ``Q + alpha (y - Q)`` (M,) for the database."""
-        c = self.database.columns()
-        q_sa = self.qnet.q(c["s"], c["a"])
-        y = self.td_targets(c["s_next"], c["a_next"], c["r"], c["terminal"])
-        return self.qnet.inputs(c["s"], c["a"]), q_sa + self.config.alpha * (y - q_sa)
+        self.wait()
+        return self._regression_targets(self.database.columns())
+
+    def _regression_targets(self, c: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        # Uses self._qnet: it also runs on the training thread, which must not wait on itself.
+        q_sa = self._qnet.q(c["s"], c["a"])
+        y = self._td_targets(c["s_next"], c["a_next"], c["r"], c["terminal"])
+        return self._qnet.inputs(c["s"], c["a"]), q_sa + self.config.alpha * (y - q_sa)
 
     def observe(self, sample: Sample) -> tuple[str, int]:
         """Store a completed transition (Eq 17 rule); returns the database's decision."""
@@ -123,17 +171,37 @@ class NNAgent(ABC):
 
     def train(self) -> float:
         """One training pass on the whole database; returns the loss (NaN if empty)."""
+        self.wait()
         if len(self.database) == 0:
             return math.nan
-        x, targets = self.regression_targets()
-        return self.qnet.fit(x, targets)
+        self.last_loss = self._train_on(self.database.columns())
+        return self.last_loss
+
+    def train_in_background(self) -> None:
+        """Start the same pass as :meth:`train` on a worker thread and return at once.
+
+        The pass works on a copy of the database as it is now; anything that reads the
+        network (``qnet``, ``q_values``, ``select_action``, the next pass) waits for it first,
+        so a run gives the same numbers as with :meth:`train`, while the pass overlaps
+        whatever the caller does next without the network (the env step and its render).
+        """
+        self.wait()
+        if len(self.database) == 0:
+            self.last_loss = math.nan
+            return
+        columns = {k: v.copy() for k, v in self.database.columns().items()}
+        self._pending = _training_thread().submit(self._train_on, columns)
+
+    def _train_on(self, columns: dict[str, np.ndarray]) -> float:
+        x, targets = self._regression_targets(columns)
+        return self._qnet.fit(x, targets)
 
 
 class NNQLearning(NNAgent):
     """Neural-network Q-learning: off-policy bootstrap ``max_a' Q(s', a')`` (Eqs 13, 16)."""
 
     def _bootstrap(self, s_next: np.ndarray, a_next: np.ndarray) -> np.ndarray:
-        return self.qnet.q_table(s_next).max(axis=1)
+        return self._qnet.q_table(s_next).max(axis=1)
 
 
 class NNSarsa(NNAgent):
@@ -142,4 +210,4 @@ class NNSarsa(NNAgent):
     needs_next_action = True
 
     def _bootstrap(self, s_next: np.ndarray, a_next: np.ndarray) -> np.ndarray:
-        return self.qnet.q(s_next, a_next)
+        return self._qnet.q(s_next, a_next)

@@ -99,11 +99,11 @@ class HybridController:
             r = self.nnrl.interrupt(obs, self.area2)
             if not math.isnan(r):
                 info["reward"] = r
+            if cell is not None:  # before the pass, which may run in the background
+                info["q_values"] = self.nnrl.agent.q_values(cell)
             self.nnrl.train()
             out = self.ibvs.compute(obs)
             info.update(controller="ibvs", ibvs=out.info)
-            if cell is not None:
-                info["q_values"] = self.nnrl.agent.q_values(cell)
             return ControlOutput(out.twist, out.valid, out.reason, info)
 
         out = self.nnrl.compute(obs, self.area1 if self.step == 1 else self.area2)

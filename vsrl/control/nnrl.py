@@ -50,6 +50,10 @@ class NNRLConfig:
         explore: epsilon-greedy (True) or purely greedy (False) action choice.
         learn: store samples and train (False freezes the policy, e.g. for evaluation).
         reward: Eq 18 payouts.
+        background_training: run each iteration's training pass on a worker thread while
+            the caller steps the environment (see ``NNAgent.train_in_background``). The run
+            is the same either way: actions are chosen after the pass has finished. The
+            ``loss`` reported at an iteration is then the previous iteration's pass.
     """
 
     hold: str = "cell_change"
@@ -59,13 +63,14 @@ class NNRLConfig:
     explore: bool = True
     learn: bool = True
     reward: RewardConfig = RewardConfig()
+    background_training: bool = False
 
     def __post_init__(self) -> None:
         _checks.choice("hold", self.hold, ("cell_change", "fixed"))
         _checks.integer("hold_iterations", self.hold_iterations, 1)
         _checks.integer("max_hold", self.max_hold, 1)
         _checks.integer("tracked_index", self.tracked_index, 0)
-        for name in ("explore", "learn"):
+        for name in ("explore", "learn", "background_training"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.reward, RewardConfig):
@@ -131,8 +136,15 @@ class NNRLController:
 
     # -- learning ---------------------------------------------------------------
     def train(self) -> float:
-        """One pass on the database (Algorithm 1's backward phase); NaN if nothing to learn."""
-        return self.agent.train() if self.config.learn else math.nan
+        """One pass on the database (Algorithm 1's backward phase); NaN if nothing to learn.
+        With ``background_training`` the pass is started, not finished, and the loss
+        returned is the previous pass's."""
+        if not self.config.learn:
+            return math.nan
+        if self.config.background_training:
+            self.agent.train_in_background()  # waits for the previous pass first
+            return self.agent.last_loss
+        return self.agent.train()
 
     def _close(self, cell: Cell, area: Area, continue_: bool) -> tuple[float, tuple[str, int] | None]:
         """End the held action in ``cell``: reward, sample, and (if ``continue_``) hold a'."""
@@ -196,8 +208,10 @@ class NNRLController:
         elif not area.contains(cell):
             self._held = _Held(cell, self.agent.select_action(cell, self.config.explore), 0)
 
-        info["loss"] = self.train()
+        # Q-values before the pass: the values the action was chosen with, and reading them
+        # after a background pass had started would wait for it.
         info["q_values"] = self.agent.q_values(cell)
+        info["loss"] = self.train()
         if self._held is None:
             return ControlOutput.zero(True, "in area", info)
         info["action"] = self._held.action

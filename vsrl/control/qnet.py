@@ -90,8 +90,10 @@ class QNetwork:
 
     def _make_optimizer(self) -> torch.optim.Optimizer:
         params = self.model.parameters()
+        # fused: one kernel for all four weight tensors instead of ~12 small ops per tensor,
+        # which is most of Adam's cost on a 76-weight net (about 20 % of a fit call here).
         if self.config.optimizer == "adam":
-            return torch.optim.Adam(params, lr=self.config.lr)
+            return torch.optim.Adam(params, lr=self.config.lr, fused=True)
         return torch.optim.SGD(params, lr=self.config.lr)
 
     def inputs(self, cells: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -105,7 +107,14 @@ class QNetwork:
         """Q(s, a), shape (M,), for cells (M, 2) and action indices (M,)."""
         x = torch.from_numpy(self.inputs(cells, actions))
         with torch.no_grad():
-            return (self.model(x)[:, 0] * self.config.q_scale).numpy()
+            return (self._forward(x) * self.config.q_scale).numpy()
+
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Raw network output (M,) for scaled inputs x (M, 3): the same maths as ``self.model``,
+        written as two fused matrix products to skip the per-module call overhead."""
+        first, _, last = self.model
+        hidden = torch.tanh(torch.addmm(first.bias, x, first.weight.t()))
+        return torch.addmm(last.bias, hidden, last.weight.t())[:, 0]
 
     def q_table(self, cells: np.ndarray) -> np.ndarray:
         """Q(s, a) for every action, shape (M, n_actions), for cells (M, 2)."""
@@ -132,17 +141,19 @@ class QNetwork:
         ``skipped_updates``. A corrupt sample therefore costs one iteration's learning,
         never the network.
         """
-        x = torch.as_tensor(np.asarray(inputs, dtype=float).reshape(-1, 3))
-        y = torch.as_tensor(np.asarray(targets, dtype=float).reshape(-1)) / self.config.q_scale
-        if x.shape[0] != y.shape[0]:
-            raise ValueError(f"inputs has {x.shape[0]} rows, targets {y.shape[0]}")
-        if x.shape[0] == 0:
+        x_np = np.asarray(inputs, dtype=float).reshape(-1, 3)
+        y_np = np.asarray(targets, dtype=float).reshape(-1)
+        if x_np.shape[0] != y_np.shape[0]:
+            raise ValueError(f"inputs has {x_np.shape[0]} rows, targets {y_np.shape[0]}")
+        if x_np.shape[0] == 0:
             return float("nan")
         n_epochs = self.config.epochs if epochs is None else _checks.integer("epochs", epochs, 1)
         if lr is not None:
             _checks.positive("lr", lr)
-        if not (torch.isfinite(x).all() and torch.isfinite(y).all()):
+        if not (np.isfinite(x_np).all() and np.isfinite(y_np).all()):
             return self._skip(None)
+        x = torch.from_numpy(x_np)
+        y = torch.from_numpy(y_np / self.config.q_scale)
         # Roll-back point for a divergence in a later epoch (a few hundred floats).
         snapshot = self._snapshot()
         if lr is not None:
@@ -152,15 +163,16 @@ class QNetwork:
             loss_q = math.nan
             for _ in range(n_epochs):
                 self.optimizer.zero_grad()
-                loss = torch.mean((self.model(x)[:, 0] - y) ** 2)
-                loss_q = float(loss.detach()) * self.config.q_scale**2
+                loss = torch.nn.functional.mse_loss(self._forward(x), y)
+                loss_q = loss.item() * self.config.q_scale**2
                 if not math.isfinite(loss_q) or loss_q > self.config.max_loss:
                     return self._skip(snapshot)
                 loss.backward()
-                if not all(torch.isfinite(p.grad).all() for p in self.model.parameters()):
-                    return self._skip(snapshot)
                 self.optimizer.step()
-            if not all(torch.isfinite(p).all() for p in self.model.parameters()):
+            # One check at the end instead of one per epoch: a non-finite gradient makes the
+            # stepped weights non-finite, which this catches (and the next epoch's loss too).
+            weights = torch.cat([p.detach().reshape(-1) for p in self.model.parameters()])
+            if not bool(torch.isfinite(weights).all()):
                 return self._skip(snapshot)
             return loss_q
         finally:

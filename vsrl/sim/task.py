@@ -95,6 +95,11 @@ class VisualServoTask(base.Task):
         self.camera: WristCamera | None = None
         self.status = Status.OK
         self.wMo = np.eye(4)
+        #: Render the wrist camera every step. False puts a black image of the same shape in the
+        #: observation: for runs whose features come from the exact projection and that record
+        #: no images (e.g. sweeps), the render is most of a step's cost.
+        self.render_images = True
+        self._blank: np.ndarray | None = None
 
     # -- episode -------------------------------------------------------------------------
     def start_pose_w(self) -> np.ndarray:
@@ -144,12 +149,20 @@ class VisualServoTask(base.Task):
 
     def get_observation(self, physics):
         return collections.OrderedDict(
-            image=self.camera.render(),
+            image=self.camera.render() if self.render_images else self._blank_image(),
             joint_positions=self.plant.joint_positions(physics),
             joint_velocities=self.plant.joint_velocities(physics),
             camera_pose=self.camera_pose_o(physics),
             status=np.int32(self.status),
         )
+
+    def _blank_image(self) -> np.ndarray:
+        if self._blank is None:
+            shape = ((self.config.height, self.config.width) if self.config.greyscale
+                     else (self.config.height, self.config.width, 3))
+            self._blank = np.zeros(shape, np.uint8)
+            self._blank.setflags(write=False)
+        return self._blank
 
     def get_reward(self, physics) -> float:
         # The learning controllers compute their own reward (Eq 18) from the image.

@@ -25,8 +25,9 @@ _task = "tasks/6_3_ibvs.toml"       # a level may swap the task file
 Grid mode crosses the `[levels.*]` axes and the `[grid]` axes. Random mode draws n
 combinations of the `[random]` keys and crosses them with the `[levels.*]` and `[grid]` axes,
 so every controller sees the same draws (a paired comparison). A point is a list of
-`key=value` overrides (values written as TOML); its id is a hash of its task file path and
-overrides, stable across runs and machines, which is what resuming relies on.
+`key=value` overrides (values written as TOML). Its results are stored under a hash of its task
+file path, its overrides and the task file's content (`Point.run_id`), stable across runs and
+machines, which is what resuming relies on; editing a task file gives its points new ids.
 """
 
 from __future__ import annotations
@@ -64,7 +65,16 @@ class Point:
 
     @property
     def id(self) -> str:
+        """Hash of the task path and overrides (the point as written in the sweep)."""
         blob = json.dumps({"task": self.task, "overrides": list(self.overrides)}, sort_keys=True)
+        return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+    def run_id(self, task_text: str) -> str:
+        """Hash of the point and of its task file's content: the id results are stored under,
+        so after a task file is edited a resumed sweep runs its points again instead of
+        reusing results of the old task."""
+        blob = json.dumps({"task": self.task, "overrides": list(self.overrides),
+                           "task_sha1": hashlib.sha1(task_text.encode()).hexdigest()}, sort_keys=True)
         return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
@@ -174,8 +184,11 @@ def parse(text: str, source: Path) -> Sweep:
             draws.append((f"draw {i}", None, [override(k, v) for k, v in vals.items()]))
         axes.append(("draw", draws))
 
+    # The last axis varies slowest (usually the seed): any first part of a run then covers
+    # every level of the other axes, so an interrupted sweep already compares them all.
     points = []
-    for combo in itertools.product(*(entries for _, entries in axes)):
+    for reversed_combo in itertools.product(*(entries for _, entries in reversed(axes))):
+        combo = reversed_combo[::-1]
         task = head["task"]
         overrides = list(common)
         labels = {}

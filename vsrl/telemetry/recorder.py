@@ -8,6 +8,8 @@ it, and reports `complete = False` after `close()` instead of raising.
 from __future__ import annotations
 
 import logging
+import queue
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -68,8 +70,11 @@ class RerunRecorder(Recorder):
     image_every: log the image every n-th call only (the rest of the data is logged every call);
     scalar_flush_every: time series are buffered and sent in columns every n calls (and at close),
     so a live viewer lags by up to n iterations.
+    background: convert, compress and send on a writer thread (in call order, at most
+    `queue_size` iterations behind; `close` waits for all of it), so JPEG encoding overlaps the
+    next physics step and render instead of adding to the loop; False writes in the caller.
     Attributes after use: `complete` (False if any write failed), `failures` (count),
-    `frames` (log_iteration calls), `seconds_logging` (wall time spent inside log_iteration).
+    `frames` (log_iteration calls), `seconds_logging` (caller's wall time inside log_iteration).
     """
 
     def __init__(
@@ -82,6 +87,8 @@ class RerunRecorder(Recorder):
         image_every: int = 1,
         scalar_flush_every: int = 25,
         recording_id: str | None = None,
+        background: bool = True,
+        queue_size: int = 16,
     ):
         import rerun as rr  # deferred: importing rerun costs ~0.35 s, the "off" path should not pay it
 
@@ -114,6 +121,29 @@ class RerunRecorder(Recorder):
         else:
             self._call(self._rec.spawn, default_blueprint=blueprint)
         self._call(self._rec.send_blueprint, blueprint)
+        # All per-iteration rerun calls happen on one thread: rerun's set_time is thread-local.
+        self._jobs: queue.Queue | None = None
+        self._writer: threading.Thread | None = None
+        if background:
+            self._jobs = queue.Queue(maxsize=max(1, int(queue_size)))
+            self._writer = threading.Thread(target=self._write_jobs, name="vsrl-rerun", daemon=True)
+            self._writer.start()
+
+    # ----- writer thread ------------------------------------------------------------------------
+
+    def _submit(self, fn, *args) -> None:
+        if self._jobs is None:
+            self._call(fn, *args)
+        else:
+            self._jobs.put((fn, args))  # blocks when the writer is queue_size jobs behind
+
+    def _write_jobs(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            fn, args = job
+            self._call(fn, *args)
 
     # ----- failure containment -----------------------------------------------------------------
 
@@ -161,8 +191,8 @@ class RerunRecorder(Recorder):
         (see `areas.normalize_areas`); desired_uv (N, 2) [px]; target_points_w (N, 3) [m] in the
         world frame; static_strips_w: name -> list of (K, 3) [m] polylines (table, pattern outline).
         """
-        self._call(self._log_setup, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv,
-                   target_points_w, static_strips_w, image_plane_distance_m)
+        self._submit(self._log_setup, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv,
+                     target_points_w, static_strips_w, image_plane_distance_m)
 
     def _log_setup(self, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv, target_points_w,
                    static_strips_w, image_plane_distance_m) -> None:
@@ -243,13 +273,20 @@ class RerunRecorder(Recorder):
         ints; reward (NaN/None skipped); q_values (A,) Q-value per action.
         """
         start = time.perf_counter()
+        if self._jobs is not None:
+            # The writer reads the arrays later: copy them (the camera reuses its pixel buffer).
+            image, uv, visible, wMc, link_positions_w, twist, q_values = (
+                _copied(a) for a in (image, uv, visible, wMc, link_positions_w, twist, q_values))
+        self._submit(self._iteration_job, iteration, t, image, uv, visible, wMc, link_positions_w,
+                     twist, error_norm, delta, step, reward, q_values)
+        self.seconds_logging += time.perf_counter() - start
+
+    def _iteration_job(self, *args) -> None:
         # Our own conversions (np.asarray, reshape) can raise on bad input too: guard the lot.
-        self._call(self._log_iteration, iteration, t, image, uv, visible, wMc, link_positions_w, twist,
-                   error_norm, delta, step, reward, q_values)
+        self._call(self._log_iteration, *args)
         self.frames += 1
         if self.frames % self.scalar_flush_every == 0:
             self._flush_scalars()
-        self.seconds_logging += time.perf_counter() - start
 
     def _log_iteration(self, iteration, t, image, uv, visible, wMc, link_positions_w, twist,
                        error_norm, delta, step, reward, q_values) -> None:
@@ -313,12 +350,26 @@ class RerunRecorder(Recorder):
         if self._closed:
             return
         self._closed = True
+        if self._writer is not None:
+            self._jobs.put(None)
+            self._writer.join()
         self._flush_scalars()
         self._call(self._rec.flush, timeout_sec=30.0)
         self._call(self._rec.disconnect)
         if self.mode == "save" and not (self.path.is_file() and self.path.stat().st_size > 0):
             self.failures += 1
             self.complete = False
+
+
+def _copied(value):
+    """A copy of an array-like for the writer thread; bad input is passed on as it is, to be
+    counted as a failed write there like any other."""
+    if value is None:
+        return None
+    try:
+        return np.array(value)
+    except Exception:  # noqa: BLE001 - e.g. ragged lists
+        return value
 
 
 def _grid_lines(w: int, h: int, cell: float) -> list[np.ndarray]:
