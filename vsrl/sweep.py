@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -139,6 +140,10 @@ def main(argv=None) -> int:
         bar.update(1)
         bar.set_postfix(counts)
 
+    def stop(signum, frame):  # a `kill` stops like Ctrl-C: finished points stay on disk
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
     code = 0
     try:
         if args.backend == "local":
@@ -155,6 +160,7 @@ def main(argv=None) -> int:
         print("\ninterrupted: finished points are saved; run the same command to resume",
               file=sys.stderr)
     finally:
+        signal.signal(signal.SIGTERM, previous)
         bar.close()
         log.close()
         rebuild_tables(out, sweep, args.note, _selection(args), current_ids)

@@ -52,4 +52,5 @@ def machine() -> str:
     load = ", load average %.1f %.1f %.1f" % os.getloadavg() if hasattr(os, "getloadavg") else ""
     return (f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, "
             f"{platform.system()} {platform.release()}, Python {platform.python_version()}, "
-            f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}{load}")
+            f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}, "
+            f"LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS', '(Mesa default)')}{load}")
