@@ -129,6 +129,7 @@ def test_local_backend_runs_records_errors_and_resumes(tmp_path):
     summary = (out / "summary.md").read_text()
     assert "| hybrid_q_learning | 2 |" in summary and "| ibvs | 2 |" in summary
     assert (out / "results.csv").read_text().count("\n") == 5
+    assert (out / "summary.png").stat().st_size > 0 and "![summary](summary.png)" in summary
     assert group_stats(records)["errors"] == 2
 
 

@@ -83,9 +83,20 @@ def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str 
                 f"{len(stale)} older records (task files edited since) are left out.")
     total = len(sweep.points)
     res.write_csv(records, out / "results.csv", sweep.axes)
-    (out / "summary.md").write_text(res.summary_markdown(records, name=sweep.name, axes=sweep.axes,
-                                                         total=total, machine=machine(), note=note,
-                                                         selection=selection))
+    from vsrl.sweeps.figure import summary_figure
+
+    order: dict[str, list[str]] = {}
+    for pt in sweep.points:
+        for axis, label in pt.labels.items():
+            if label not in order.setdefault(axis, []):
+                order[axis].append(label)
+    figure = summary_figure(records, sweep.axes, out / "summary.png", level_order=order,
+                            title=f"sweep {sweep.name}: {len(records)} of {total} episodes, seeds pooled")
+    text = res.summary_markdown(records, name=sweep.name, axes=sweep.axes, total=total,
+                                machine=machine(), note=note, selection=selection)
+    if figure is not None:
+        text = text.replace("\n### Per controller\n", "\n![summary](summary.png)\n\n### Per controller\n", 1)
+    (out / "summary.md").write_text(text)
     return records
 
 

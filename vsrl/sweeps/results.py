@@ -126,7 +126,7 @@ def _row(label: str, s: dict) -> str:
 def _table(records: list[dict], keys: list[str], title: str) -> list[str]:
     groups: dict[tuple, list[dict]] = {}
     for r in records:
-        groups.setdefault(tuple(_key(r, k) for k in keys), []).append(r)
+        groups.setdefault(tuple(group_key(r, k) for k in keys), []).append(r)
     head = HEADER.format(key=" / ".join(keys))
     lines = [f"### {title}", "", head, "|" + "---|" * (head.count("|") - 1)]
     for g in sorted(groups, key=lambda t: [str(x) for x in t]):
@@ -134,7 +134,8 @@ def _table(records: list[dict], keys: list[str], title: str) -> list[str]:
     return lines + [""]
 
 
-def _key(r: dict, k: str) -> str:
+def group_key(r: dict, k: str) -> str:
+    """A record's level on axis k (its controller name for k = "controller")."""
     if k == "controller":
         return r.get("labels", {}).get("controller") or r.get("controller", "?")
     return r.get("labels", {}).get(k, "")
