@@ -18,6 +18,9 @@ import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# As vsrl.sim sets it in the workers (which inherit this environment); set here too so the
+# summary's machine line states what the episodes ran with.
+os.environ.setdefault("LP_NUM_THREADS", "1")
 
 from vsrl.sweeps import results as res  # noqa: E402 - after MUJOCO_GL
 from vsrl.sweeps import spec  # noqa: E402
@@ -93,7 +96,7 @@ def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str 
     figure = summary_figure(records, sweep.axes, out / "summary.png", level_order=order,
                             title=f"sweep {sweep.name}: {len(records)} of {total} episodes, seeds pooled")
     text = res.summary_markdown(records, name=sweep.name, axes=sweep.axes, total=total,
-                                machine=machine(), note=note, selection=selection)
+                                machine=machine(), note=note, selection=selection, level_order=order)
     if figure is not None:
         text = text.replace("\n### Per controller\n", "\n![summary](summary.png)\n\n### Per controller\n", 1)
     (out / "summary.md").write_text(text)

@@ -123,13 +123,20 @@ def _row(label: str, s: dict) -> str:
             f"{f(s['path_median_m'], '{:.3f}')} | {s['errors']} |")
 
 
-def _table(records: list[dict], keys: list[str], title: str) -> list[str]:
+def _table(records: list[dict], keys: list[str], title: str,
+           level_order: dict[str, list[str]] | None = None) -> list[str]:
     groups: dict[tuple, list[dict]] = {}
     for r in records:
         groups.setdefault(tuple(group_key(r, k) for k in keys), []).append(r)
     head = HEADER.format(key=" / ".join(keys))
     lines = [f"### {title}", "", head, "|" + "---|" * (head.count("|") - 1)]
-    for g in sorted(groups, key=lambda t: [str(x) for x in t]):
+    order = level_order or {}
+
+    def rank(t):  # the sweep file's order where known (s0, s5, s10), else by name
+        return [(order[k].index(x), "") if x in order.get(k, []) else (len(order.get(k, [])), str(x))
+                for k, x in zip(keys, t)]
+
+    for g in sorted(groups, key=rank):
         lines.append(_row(" / ".join(map(str, g)), group_stats(groups[g])))
     return lines + [""]
 
@@ -143,8 +150,9 @@ def group_key(r: dict, k: str) -> str:
 
 def summary_markdown(records: list[dict], *, name: str, axes: list[str], total: int,
                      machine: str, note: str = "", breakdown_axes: list[str] | None = None,
-                     selection: str = "") -> str:
-    """summary.md: per controller, then per controller x each other axis."""
+                     selection: str = "", level_order: dict[str, list[str]] | None = None) -> str:
+    """summary.md: per controller, then per controller x each other axis (levels in
+    `level_order`, axis -> labels, where given)."""
     date = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     wall = sum(float(r.get("wall_time_s") or 0.0) for r in records)
     lines = [f"# Sweep `{name}`", "",
@@ -157,11 +165,11 @@ def summary_markdown(records: list[dict], *, name: str, axes: list[str], total: 
         lines.append(f"- note: {note}")
     lines += ["- success = converged / points; iterations over converged episodes only; "
               "path length over all episodes that ran.", ""]
-    lines += _table(records, ["controller"], "Per controller")
+    lines += _table(records, ["controller"], "Per controller", level_order)
     others = [a for a in (breakdown_axes if breakdown_axes is not None else axes)
               if a not in ("controller", "run.seed", "draw")]
     for a in others:
-        lines += _table(records, ["controller", a], f"Per controller and {a}")
+        lines += _table(records, ["controller", a], f"Per controller and {a}", level_order)
     errors = [r for r in records if r.get("status") == "error"]
     if errors:
         lines += ["### Errors (first 10)", ""]
