@@ -50,15 +50,16 @@ def parse_args(argv):
 
 
 def make_jobs(sweep: spec.Sweep, points: list[spec.Point], extra: list[str]) -> list[dict]:
-    texts: dict[str, tuple[str, str]] = {}
+    texts: dict[str, tuple[str, str]] = {}  # task as written -> (text, digest), read once
     jobs = []
     for pt in points:
         if pt.task not in texts:
-            path = sweep.resolve_task(pt.task)
-            texts[pt.task] = (str(path), path.read_text())
+            text = sweep.resolve_task(pt.task).read_text()
+            texts[pt.task] = (text, spec.task_digest(text))
+        text, digest = texts[pt.task]
         full = spec.Point(pt.labels, pt.task, pt.overrides + tuple(extra))
-        jobs.append({"id": full.run_id(texts[pt.task][1]), "labels": pt.labels, "task": pt.task,
-                     "task_text": texts[pt.task][1], "overrides": list(full.overrides)})
+        jobs.append({"id": full.run_id(digest), "labels": pt.labels, "task": pt.task,
+                     "task_text": text, "overrides": list(full.overrides)})
     return jobs
 
 
@@ -88,11 +89,7 @@ def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str 
     res.write_csv(records, out / "results.csv", sweep.axes)
     from vsrl.sweeps.figure import summary_figure
 
-    order: dict[str, list[str]] = {}
-    for pt in sweep.points:
-        for axis, label in pt.labels.items():
-            if label not in order.setdefault(axis, []):
-                order[axis].append(label)
+    order = sweep.level_order()
     figure = summary_figure(records, sweep.axes, out / "summary.png", level_order=order,
                             title=f"sweep {sweep.name}: {len(records)} of {total} episodes, seeds pooled")
     text = res.summary_markdown(records, name=sweep.name, axes=sweep.axes, total=total,
@@ -112,9 +109,10 @@ def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
         sweep = spec.load(args.sweep)
-        points = spec.select(sweep.points, args.only)
-        jobs = make_jobs(sweep, points, args.overrides)
-        current_ids = {j["id"] for j in make_jobs(sweep, sweep.points, args.overrides)}
+        all_jobs = make_jobs(sweep, sweep.points, args.overrides)
+        selected = {id(p) for p in spec.select(sweep.points, args.only)}
+        jobs = [j for p, j in zip(sweep.points, all_jobs) if id(p) in selected]
+        current_ids = {j["id"] for j in all_jobs}
     except (spec.SweepError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -11,7 +11,7 @@ from __future__ import annotations
 import multiprocessing as mp
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-from .worker import init_process, run_point
+from .worker import failed_record, init_process, run_point
 
 
 def run_local(jobs: list[dict], on_result, workers: int) -> None:
@@ -28,9 +28,7 @@ def run_local(jobs: list[dict], on_result, workers: int) -> None:
                 try:
                     record = fut.result()
                 except Exception as exc:  # noqa: BLE001 - e.g. a worker killed by the OS
-                    record = {"id": job["id"], "labels": job["labels"], "task": job["task"],
-                              "overrides": job["overrides"], "status": "error", "converged": False,
-                              "error": f"worker failed: {type(exc).__name__}: {exc}"}
+                    record = failed_record(job, "worker failed", exc)
                 on_result(record)
     finally:
         # On Ctrl-C: drop queued points; finished ones are already on disk.
@@ -65,9 +63,7 @@ def run_ray(jobs: list[dict], on_result, workers: int, address: str | None = Non
                 try:
                     record = ray.get(ref)
                 except Exception as exc:  # noqa: BLE001 - a task or its worker died
-                    record = {"id": job["id"], "labels": job["labels"], "task": job["task"],
-                              "overrides": job["overrides"], "status": "error", "converged": False,
-                              "error": f"ray task failed: {type(exc).__name__}: {exc}"}
+                    record = failed_record(job, "ray task failed", exc)
                 on_result(record)
     finally:
         for ref in refs:

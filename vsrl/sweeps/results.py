@@ -72,7 +72,7 @@ def write_csv(records: list[dict], path: Path, axes: list[str]) -> None:
     # The controller's name from the config, unless an axis already carries that name.
     ctrl = [] if "controller" in axes else ["controller"]
     cols = (["id", *axes, *ctrl, "seed", "status", "converged", *METRICS, "wall_time_s",
-             "task", "overrides", "error"])
+             "task", "error"])
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(cols)
@@ -81,7 +81,7 @@ def write_csv(records: list[dict], path: Path, axes: list[str]) -> None:
             row = [r.get("id")] + [labels.get(a, "") for a in axes]
             row += [r.get(c, "") for c in (*ctrl, "seed", "status", "converged", *METRICS,
                                            "wall_time_s", "task")]
-            row += [" ".join(r.get("overrides", [])), r.get("error", "")]
+            row += [r.get("error", "")]
             w.writerow(["" if v is None else v for v in row])
 
 

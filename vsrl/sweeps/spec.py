@@ -69,13 +69,18 @@ class Point:
         blob = json.dumps({"task": self.task, "overrides": list(self.overrides)}, sort_keys=True)
         return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
-    def run_id(self, task_text: str) -> str:
-        """Hash of the point and of its task file's content: the id results are stored under,
-        so after a task file is edited a resumed sweep runs its points again instead of
-        reusing results of the old task."""
+    def run_id(self, task_sha1: str) -> str:
+        """Hash of the point and of its task file's content (`task_digest`): the id results
+        are stored under, so after a task file is edited a resumed sweep runs its points again
+        instead of reusing results of the old task."""
         blob = json.dumps({"task": self.task, "overrides": list(self.overrides),
-                           "task_sha1": hashlib.sha1(task_text.encode()).hexdigest()}, sort_keys=True)
+                           "task_sha1": task_sha1}, sort_keys=True)
         return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def task_digest(task_text: str) -> str:
+    """sha1 of a task file's text, as `Point.run_id` takes it."""
+    return hashlib.sha1(task_text.encode()).hexdigest()
 
 
 @dataclass
@@ -87,6 +92,15 @@ class Sweep:
     points: list[Point] = field(default_factory=list)
     axes: list[str] = field(default_factory=list)
     out: Path | None = None
+
+    def level_order(self) -> dict[str, list[str]]:
+        """Axis -> its level labels in the order the sweep file gives them (s0, s5, s10)."""
+        order: dict[str, list[str]] = {}
+        for pt in self.points:
+            for axis, label in pt.labels.items():
+                if label not in order.setdefault(axis, []):
+                    order[axis].append(label)
+        return order
 
     def resolve_task(self, task: str) -> Path:
         """Find a task path: relative to the sweep file, then the CWD, then the repo root."""

@@ -31,12 +31,23 @@ def controller_name(cfg) -> str:
     return "ibvs" if cfg.controller.kind == "ibvs" else f"hybrid_{cfg.rl.algorithm}"
 
 
+def base_record(job: dict, **fields) -> dict:
+    """The part of a record that names its point: id, labels, task. The overrides are left
+    out: the sweep file expands the labels into them again (`vsrl.sweeps.spec`), and at ~12
+    per point they would be most of a results file."""
+    return {"id": job["id"], "labels": job["labels"], "task": job["task"], **fields}
+
+
+def failed_record(job: dict, what: str, exc: BaseException) -> dict:
+    """Record of a point whose worker or task died before returning one."""
+    return base_record(job, status="error", converged=False, error=f"{what}: {type(exc).__name__}: {exc}")
+
+
 def run_point(job: dict) -> dict:
     """job: id, labels, task (path as written), task_text, overrides (list of key=value).
     Returns a JSON-ready record (see `METRICS`) with status, converged and wall_time_s."""
     init_process()
-    record = {"id": job["id"], "labels": job["labels"], "task": job["task"],
-              "overrides": list(job["overrides"]), "host": platform.node(), "pid": os.getpid()}
+    record = base_record(job, host=platform.node(), pid=os.getpid())
     t0 = time.perf_counter()
     ep = None
     try:
