@@ -84,16 +84,60 @@ def test_same_seed_gives_the_same_trajectory():
     assert np.abs(p1 - p3).max() > 1e-4
 
 
-def test_twist_moves_the_camera_as_commanded():
-    for plant in ("arm", "free"):
-        env = env_for(plant)
-        obs0 = env.reset().observation
-        twist = np.array([0.02, -0.01, 0.03, 0.0, 0.0, 0.05])
-        for _ in range(25):
-            obs = env.step(twist).observation
-        # Displacement of the optical frame expressed in its own start frame, after 1 s.
-        cMc1 = poses.inverse(obs0["camera_pose"]) @ obs["camera_pose"]
-        np.testing.assert_allclose(cMc1[:3, 3], twist[:3] * 1.0, atol=3e-3 if plant == "arm" else 1e-3)
+def displacement(obs0, obs1) -> np.ndarray:
+    """The optical frame's motion between two observations as a twist (log of cMc1)."""
+    import pinocchio as pin
+
+    cMc1 = poses.inverse(obs0["camera_pose"]) @ obs1["camera_pose"]
+    return pin.log6(pin.SE3(cMc1[:3, :3], cMc1[:3, 3])).vector
+
+
+def commanded(twist_per_iteration) -> np.ndarray:
+    """The displacement a constant camera twist gives over one iteration (log of its exp)."""
+    import pinocchio as pin
+
+    return pin.log6(pin.exp6(pin.Motion(np.asarray(twist_per_iteration, float)))).vector
+
+
+# Per-iteration camera steps of the size the controllers send on the paper's clock: NN-RL
+# actions (1 deg about x, then about y: an action switch) and a large IBVS step.
+ACTION_WX = np.array([0, 0, 0, np.radians(1.0), 0, 0])
+ACTION_WY = np.array([0, 0, 0, 0, -np.radians(1.0), 0])
+IBVS_STEP = np.array([0.01, -0.02, 0.03, np.radians(0.5), np.radians(-0.7), np.radians(1.0)])
+
+
+@pytest.mark.parametrize("plant", ["arm", "free"])
+def test_twist_moves_the_camera_as_commanded_on_the_paper_clock(plant):
+    """One 1 s iteration moves the camera by the commanded twist: translation and rotation
+    each within 3 % (the arm re-maps the twist every few 50 ms sub-steps)."""
+    env = env_for(plant, control_dt=1.0, physics_substeps=20)
+    env.task.render_images = False
+    obs0 = env.reset().observation
+    for step in [ACTION_WX] * 2 + [ACTION_WY] * 2 + [IBVS_STEP] * 3:
+        obs1 = env.step(step / 1.0).observation
+        moved, wanted = displacement(obs0, obs1), commanded(step)
+        for part in (slice(0, 3), slice(3, 6)):
+            size = np.linalg.norm(wanted[part])
+            if size > 0:
+                assert np.linalg.norm(moved[part] - wanted[part]) < 0.03 * size, (step, part)
+            else:
+                assert np.linalg.norm(moved[part]) < 0.03 * np.linalg.norm(wanted), (step, part)
+        obs0 = obs1
+
+
+def test_twist_is_tracked_at_the_camera_frame_rate_after_the_servo_settles():
+    """At 0.04 s the joint servos' lag (a few ms) shows in the first iteration of a new
+    command; after it the camera moves as commanded within 3 %, rotation and translation."""
+    env = env_for("arm", control_dt=0.04, physics_substeps=20)
+    env.task.render_images = False
+    obs0 = env.reset().observation
+    for k in range(4):
+        obs1 = env.step(IBVS_STEP / 0.04).observation
+        if k:
+            moved, wanted = displacement(obs0, obs1), commanded(IBVS_STEP)
+            for part in (slice(0, 3), slice(3, 6)):
+                assert np.linalg.norm(moved[part] - wanted[part]) < 0.03 * np.linalg.norm(wanted[part])
+        obs0 = obs1
 
 
 def test_greyscale_low_resolution_observation():

@@ -55,7 +55,17 @@ class SceneSection(Section):
     height: Annotated[int, Field(ge=16)] = 480
     greyscale: bool = False
     fovy_deg: Annotated[float, Field(gt=0, lt=180, allow_inf_nan=False)] = 45.0  # sets the focal length
-    control_dt: Positive = 0.04  # s per control iteration (DESIGN.md)
+    # One control iteration [s]. The paper's clock (README, "The paper's time base"): its NN-RL
+    # actions are per second (1 deg/s, 1-1.5 cm/s) and its IBVS gain per iteration, and its
+    # figures put step 1 at t = 6 s and Table 3's first 10 iterations at ~1 deg of rotation
+    # each, so one iteration is 1 s. 0.04 s (the camera's 25 fps) is the real-time variant.
+    control_dt: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 1.0
+    # MuJoCo steps per control iteration: the physics time step is control_dt / physics_substeps
+    # (1 s / 20 = 0.05 s, 0.04 s / 20 = 2 ms), so a long control period costs no more physics.
+    physics_substeps: Annotated[int, Field(ge=1, le=10000)] = 20
+    # The arm's camera twist is re-mapped to joint velocities every this many sub-steps, as a
+    # Cartesian velocity interface holds the twist (not the joint speeds) over the period.
+    remap_substeps: PositiveInt = 4
     # A custom MJCF scene instead of models/scene_<plant>_<target>.xml ("" = built-in). It must
     # name its parts as the built-in scenes do (wrist_camera, optical_frame, paper_world, point_i).
     model_file: str = ""

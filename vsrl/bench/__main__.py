@@ -1,4 +1,5 @@
-"""`python -m vsrl.bench loop|learning [options]`; see `vsrl.bench.loop` and `vsrl.bench.learning`."""
+"""`python -m vsrl.bench loop|learning|timebase [options]`; see `vsrl.bench.loop`,
+`vsrl.bench.learning` and `vsrl.bench.timebase`."""
 
 from __future__ import annotations
 
@@ -31,6 +32,9 @@ def parse_args(argv):
                       help="train on the episode's own database instead of a full one")
     loop.add_argument("--foreground", action="store_true",
                       help="train and write the log inside the loop instead of on worker threads")
+    timebase = sub.add_parser("timebase", help="iteration cost and twist tracking per clock")
+    timebase.add_argument("--iterations", type=int, default=200)
+    timebase.add_argument("--json", type=Path, help="also write the report as JSON here")
     learning = sub.choices["learning"]
     learning.add_argument("--repeats", type=int, default=300)
     learning.add_argument("--iteration-ms", type=float,
@@ -40,7 +44,13 @@ def parse_args(argv):
 
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    if args.which == "loop":
+    if args.which == "timebase":
+        from .timebase import format_reports, run_timebase_benchmark
+
+        reports = run_timebase_benchmark(args.iterations)
+        print(format_reports(reports))
+        payload = [r.__dict__ for r in reports]
+    elif args.which == "loop":
         from .loop import run_loop_benchmark
 
         reports = [run_loop_benchmark(args.task, args.overrides, iterations=args.iterations,

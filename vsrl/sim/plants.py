@@ -39,6 +39,7 @@ class ArmPlant:
         self.kinematics = ArmKinematics()
         self.mapping = mapping or TwistMappingConfig()
         self.last_command = JointCommand(np.zeros(self.kinematics.nq), Status.OK, 1.0, float("nan"))
+        self._held_twist: np.ndarray | None = None
 
     def home_qpos(self, physics) -> np.ndarray:
         return np.asarray(physics.model.key_qpos[physics.model.key("home").id]).copy()
@@ -52,6 +53,7 @@ class ArmPlant:
         physics.data.qpos[:] = ik.q
         physics.data.qvel[:] = 0.0
         physics.data.ctrl[:] = 0.0
+        self._held_twist = None
         physics.forward()
 
     def apply_twist(self, physics, twist: np.ndarray, dt: float) -> Status:
@@ -60,7 +62,17 @@ class ArmPlant:
         cmd = map_twist(twist, J, q, self.kinematics.lower, self.kinematics.upper, self.mapping)
         physics.data.ctrl[:] = cmd.qdot
         self.last_command = cmd
+        self._held_twist = np.array(twist, dtype=float) if cmd.status == Status.OK else None
         return cmd.status
+
+    def track(self, physics) -> Status:
+        """Re-map the twist of the current iteration at the current joint angles, before each
+        physics sub-step: a Cartesian velocity interface holds the camera twist, not the joint
+        velocities, constant over the control period (on the 1 s clock, joint velocities held
+        for a whole iteration bend a 4 cm camera step by ~5 %)."""
+        if self._held_twist is None:
+            return Status.OK
+        return self.apply_twist(physics, self._held_twist, 0.0)
 
     def camera_pose(self, physics) -> np.ndarray:
         return site_pose(physics, OPTICAL_SITE)
@@ -102,6 +114,10 @@ class FreeCameraPlant:
         self._wMc[:3, :3] = u @ vt
         self._write(physics)
         self.last_command = JointCommand(np.zeros(0), Status.OK, 1.0, 1.0)
+        return Status.OK
+
+    def track(self, physics) -> Status:
+        """Nothing to do between sub-steps: the whole iteration's motion is applied at once."""
         return Status.OK
 
     def _write(self, physics) -> None:

@@ -39,7 +39,9 @@ class SceneConfig:
     greyscale: bool = False
     fovy_deg: float = 45.0  # vertical field of view of the wrist camera
     model_file: str = ""  # custom scene MJCF; "" = models/scene_<plant>_<target>.xml
-    control_dt: float = 0.04  # s, one control iteration
+    control_dt: float = 1.0  # s, one control iteration (the paper's clock)
+    physics_substeps: int = 20  # MuJoCo steps per iteration: timestep = control_dt / substeps
+    remap_substeps: int = 4  # re-map the held camera twist to joint velocities every n sub-steps
     start_xyz_o: tuple[float, float, float] = (0.688, -0.7, -0.5)  # Table 1 initial position
     start_rpy_deg: tuple[float, float, float] = (5.0, -5.0, 5.0)
     time_limit: float = math.inf
@@ -56,6 +58,10 @@ class SceneConfig:
                 raise ValueError(f"{name} must be an integer >= 16, got {v!r}")
         if not (math.isfinite(self.control_dt) and self.control_dt > 0):
             raise ValueError(f"control_dt must be > 0, got {self.control_dt!r}")
+        for name in ("physics_substeps", "remap_substeps"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
         for name in ("start_xyz_o", "start_rpy_deg"):
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(float(x)) for x in v):
@@ -67,10 +73,21 @@ class ServoPhysics(dm_mujoco.Physics):
     episode with status physics_error rather than crash the run."""
 
     physics_error: str | None = None
+    #: Called before every `hook_every`-th MuJoCo sub-step after the first (the task re-maps
+    #: the held camera twist there).
+    substep_hook = None
+    hook_every: int = 1
 
     def step(self, nstep: int = 1) -> None:
         try:
-            super().step(nstep)
+            if self.substep_hook is None:
+                super().step(nstep)
+                return
+            for i in range(nstep):
+                # The task's before_step has just mapped the twist for the first sub-step.
+                if i and i % self.hook_every == 0:
+                    self.substep_hook(self)
+                super().step(1)
         except control.PhysicsError as err:
             self.physics_error = str(err)
 
@@ -112,6 +129,8 @@ class VisualServoTask(base.Task):
 
     def initialize_episode(self, physics: ServoPhysics) -> None:
         physics.physics_error = None
+        physics.substep_hook = self._track_twist
+        physics.hook_every = self.config.remap_substeps
         self.wMo = physics.paper_world_pose()
         self.plant.reset(physics, self.start_pose_w())
         if self.camera is None:
@@ -123,7 +142,15 @@ class VisualServoTask(base.Task):
         self.status = self.plant.apply_twist(physics, np.asarray(action, dtype=float),
                                              self.config.control_dt)
 
+    def _track_twist(self, physics: ServoPhysics) -> None:
+        status = self.plant.track(physics)
+        if status != Status.OK and self.status == Status.OK:
+            self.status = status
+
     def after_step(self, physics: ServoPhysics) -> None:
+        # mj_step leaves positions-dependent quantities (site poses) at the state before its
+        # last integration; recompute them so the observation is the camera where it is now.
+        physics.forward()
         if physics.physics_error is not None:
             self.status = Status.PHYSICS_ERROR
 
@@ -179,11 +206,12 @@ def make_environment(config: SceneConfig, seed: int | None = None) -> control.En
     model = assets.compile_scene(config.plant, config.target, width=config.width,
                                  height=config.height, fovy_deg=config.fovy_deg,
                                  path=config.model_file or None)
+    # The time step follows the control period, so an iteration costs the same number of MuJoCo
+    # steps on any clock. The velocity servos are integrated implicitly (implicitfast), which
+    # keeps them stable and tracking at 50 ms steps (tests/test_sim_task.py).
+    model.opt.timestep = config.control_dt / config.physics_substeps
     physics = ServoPhysics.from_model(dm_wrapper.MjModel(model))
-    n_sub = max(1, int(round(config.control_dt / physics.model.opt.timestep)))
-    if abs(n_sub * physics.model.opt.timestep - config.control_dt) > 1e-9:
-        raise ValueError(f"control_dt {config.control_dt} s is not a multiple of the physics "
-                         f"time step {physics.model.opt.timestep} s")
+    n_sub = config.physics_substeps
     task = VisualServoTask(config, random=np.random.RandomState(seed))
     return control.Environment(physics, task, time_limit=config.time_limit,
                                n_sub_steps=n_sub, legacy_step=False)

@@ -1,0 +1,108 @@
+"""Cost and fidelity of one control iteration on the paper's clock against the camera's.
+
+`python -m vsrl.bench timebase` builds the arm scene three times: the paper's clock (1 s per
+iteration, 20 MuJoCo sub-steps of 50 ms), the real-time clock (0.04 s, 20 sub-steps of 2 ms)
+and, for reference, the paper's clock on the old 2 ms physics step (500 sub-steps). For each
+it times `env.step` with and without the wrist-camera render on the same per-iteration camera
+steps, and measures how far the camera's displacement over one iteration is from the commanded
+one (translation and rotation separately, relative to the commanded size). Issue 11's target:
+an iteration on the paper's clock costs at most 1.5x one at 0.04 s, tracking within 3 %.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .common import machine, prepare_process
+
+#: Camera steps per iteration as the controllers send them on the paper's clock: two NN-RL
+#: actions (1 deg about x, then y) and an IBVS step [m, rad per iteration].
+STEPS = (np.array([0, 0, 0, np.radians(1.0), 0, 0]),
+         np.array([0, 0, 0, 0, -np.radians(1.0), 0]),
+         np.array([0.01, -0.02, 0.03, np.radians(0.5), np.radians(-0.7), np.radians(1.0)]))
+CLOCKS = {"paper (1 s, 20 x 50 ms)": (1.0, 20), "real time (0.04 s, 20 x 2 ms)": (0.04, 20),
+          "paper on 2 ms physics (1 s, 500 x 2 ms)": (1.0, 500)}
+
+
+@dataclass
+class ClockReport:
+    name: str
+    control_dt: float
+    substeps: int
+    step_ms: float  # median env.step without rendering
+    step_render_ms: float  # median env.step with the 640 x 480 render
+    tracking_translation: float  # worst relative error after the first iteration of a command
+    tracking_rotation: float
+
+
+def _relative_errors(env, steps, dt, repeats):
+    import pinocchio as pin
+
+    from vsrl.sim import poses
+
+    worst_t, worst_r = 0.0, 0.0
+    obs0 = env.reset().observation
+    for step in steps:
+        for k in range(repeats):
+            obs1 = env.step(step / dt).observation
+            cMc1 = poses.inverse(obs0["camera_pose"]) @ obs1["camera_pose"]
+            moved = pin.log6(pin.SE3(cMc1[:3, :3], cMc1[:3, 3])).vector
+            wanted = pin.log6(pin.exp6(pin.Motion(step))).vector
+            # The first iteration of a new command carries the joint servos' lag (a few ms):
+            # on the paper's clock it is within the target, at 0.04 s it is not; report both.
+            if k or dt >= 1.0:
+                for part, slot in ((slice(0, 3), "t"), (slice(3, 6), "r")):
+                    size = np.linalg.norm(wanted[part])
+                    if size > 0:
+                        err = float(np.linalg.norm(moved[part] - wanted[part]) / size)
+                        worst_t, worst_r = (max(worst_t, err), worst_r) if slot == "t" else (worst_t, max(worst_r, err))
+            obs0 = obs1
+    return worst_t, worst_r
+
+
+def _median_step_ms(env, dt, iterations, render):
+    env.task.render_images = render
+    env.reset()
+    times = []
+    for k in range(iterations):
+        step = STEPS[k % len(STEPS)] * 0.2  # small steps: stay near the start pose
+        t0 = time.perf_counter()
+        env.step(step / dt)
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def run_timebase_benchmark(iterations: int = 200) -> list[ClockReport]:
+    prepare_process()
+    from vsrl.sim.task import SceneConfig, make_environment
+
+    reports = []
+    for name, (dt, sub) in CLOCKS.items():
+        env = make_environment(SceneConfig(control_dt=dt, physics_substeps=sub))
+        env.task.render_images = False
+        t_err, r_err = _relative_errors(env, STEPS, dt, repeats=3)
+        bare = _median_step_ms(env, dt, iterations, render=False)
+        rendered = _median_step_ms(env, dt, iterations, render=True)
+        reports.append(ClockReport(name, dt, sub, bare, rendered, t_err, r_err))
+        env.task.camera.close()
+        env.physics.free()
+    return reports
+
+
+def format_reports(reports: list[ClockReport]) -> str:
+    base = next(r for r in reports if r.control_dt < 1.0)
+    lines = ["time-base benchmark: one control iteration of the arm (env.step), medians",
+             f"machine: {machine()}",
+             f"{'clock':<42} {'step ms':>8} {'+render ms':>10} {'ratio':>6} {'ratio+render':>12} "
+             f"{'track t':>8} {'track r':>8}"]
+    for r in reports:
+        lines.append(f"{r.name:<42} {r.step_ms:>8.3f} {r.step_render_ms:>10.3f} "
+                     f"{r.step_ms / base.step_ms:>6.2f} {r.step_render_ms / base.step_render_ms:>12.2f} "
+                     f"{100 * r.tracking_translation:>7.2f}% {100 * r.tracking_rotation:>7.2f}%")
+    lines.append("ratio = cost / cost at 0.04 s in this run (target <= 1.5 on the paper's clock); "
+                 "track = worst relative displacement error over one iteration (target <= 3 %; "
+                 "at 0.04 s the first iteration of each new command is left out: servo lag)")
+    return "\n".join(lines)
