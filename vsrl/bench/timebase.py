@@ -1,8 +1,9 @@
 """Cost and fidelity of one control iteration on the paper's clock against the camera's.
 
-`python -m vsrl.bench timebase` builds the arm scene three times: the paper's clock (1 s per
-iteration, 20 MuJoCo sub-steps of 50 ms), the real-time clock (0.04 s, 20 sub-steps of 2 ms)
-and, for reference, the paper's clock on the old 2 ms physics step (500 sub-steps). For each
+`python -m vsrl.bench timebase` builds the arm scene on four clocks: the paper's (1 s per
+iteration, 20 MuJoCo sub-steps of 50 ms), 0.04 s on 20 sub-steps of 2 ms (the old default),
+the real-time tasks' 0.04 s on 40 sub-steps of 1 ms and, for reference, the paper's clock on
+the old 2 ms physics step (500 sub-steps). For each
 it times `env.step` with and without the wrist-camera render on the same per-iteration camera
 steps, and measures how far the camera's displacement over one iteration is from the commanded
 one (translation and rotation separately, relative to the commanded size). Issue 11's target:
@@ -23,7 +24,8 @@ from .common import machine, prepare_process
 STEPS = (np.array([0, 0, 0, np.radians(1.0), 0, 0]),
          np.array([0, 0, 0, 0, -np.radians(1.0), 0]),
          np.array([0.01, -0.02, 0.03, np.radians(0.5), np.radians(-0.7), np.radians(1.0)]))
-CLOCKS = {"paper (1 s, 20 x 50 ms)": (1.0, 20), "real time (0.04 s, 20 x 2 ms)": (0.04, 20),
+CLOCKS = {"paper (1 s, 20 x 50 ms)": (1.0, 20), "0.04 s, 20 x 2 ms (old default)": (0.04, 20),
+          "real time (0.04 s, 40 x 1 ms)": (0.04, 40),
           "paper on 2 ms physics (1 s, 500 x 2 ms)": (1.0, 500)}
 
 
@@ -93,7 +95,7 @@ def run_timebase_benchmark(iterations: int = 200) -> list[ClockReport]:
 
 
 def format_reports(reports: list[ClockReport]) -> str:
-    base = next(r for r in reports if r.control_dt < 1.0)
+    base = next(r for r in reports if r.control_dt < 1.0)  # 0.04 s on 20 sub-steps
     lines = ["time-base benchmark: one control iteration of the arm (env.step), medians",
              f"machine: {machine()}",
              f"{'clock':<42} {'step ms':>8} {'+render ms':>10} {'ratio':>6} {'ratio+render':>12} "
