@@ -74,6 +74,46 @@ def make_comparison_figure(curves: dict, paper_points: dict | None, out_path: st
     return _save(fig, Path(out_path))
 
 
+def make_band_figure(bands: dict, paper_points: dict | None, out_path: str | Path, *,
+                     title: str, levels: dict | None = None) -> Path:
+    """Error norm vs iteration over seeds: a median line and an interquartile band per
+    controller, with the paper's Table 3 values as markers in the controller's colour.
+
+    bands: name -> (iterations (L,), q25 (L,), median (L,), q75 (L,)) [px], NaN where unknown;
+    paper_points: name -> (iterations (K,), values (K,)) [px] or None; levels: label -> value
+    [px] drawn as horizontal reference lines (e.g. the stop tolerance).
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    color_of = {name: colors[k % len(colors)] for k, name in enumerate(bands)}
+    positive = True
+    for name, (it, q25, q50, q75) in bands.items():
+        c = color_of[name]
+        ax.fill_between(it, q25, q75, color=c, alpha=0.3, lw=0, label=f"{name} IQR")
+        ax.plot(it, q50, color=c, lw=1.0, label=f"{name} median")
+        finite = np.asarray(q25)[np.isfinite(q25)]
+        positive &= bool(len(finite) == 0 or finite.min() > 0)
+    for name, (it, vals) in (paper_points or {}).items():
+        c = color_of.get(name, colors[(len(color_of)) % len(colors)])
+        # White-filled and on top: the markers stay visible over the noisy median lines.
+        ax.plot(it, vals, "o", mfc="white", mec=c, mew=1.8, ms=7, zorder=5, label=f"{name} (paper)")
+    for label, value in (levels or {}).items():
+        ax.axhline(value, color="0.4", ls=":", lw=1)
+        ax.annotate(label, (1.0, value), xycoords=("axes fraction", "data"), ha="right",
+                    va="bottom", fontsize=8, color="0.3")
+    if positive:
+        ax.set_yscale("log")  # 400 px down to ~28 px: the approach and the noise floor both show
+        ax.yaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_yticks([30, 60, 100, 200, 400])
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("feature error norm [px]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, ncol=2)
+    return _save(fig, Path(out_path))
+
+
 def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
