@@ -128,3 +128,20 @@ def test_adaptive_gain_and_config_validation():
         IBVSConfig(interaction="median")
     with pytest.raises(ValueError, match="lam_0"):
         IBVSConfig(adaptive=(0.01, 0.1, 1.0))
+
+
+@pytest.mark.parametrize("mode", ["current", "desired", "mean"])
+def test_ibvs_on_a_subset_uses_only_the_visible_points_rows(mode):
+    """A point out of view drops its two rows of e and L, and nothing else: the twist equals
+    that of an IBVS built on the three remaining points alone, and three points give rank 6."""
+    obs = Camera([0.02, -0.01, -0.05], [2.0, -1.0, 3.0]).observe()
+    vis = np.array([True, True, False, True])
+    hidden = ServoObservation(np.where(vis[:, None], obs.uv, np.nan), vis, np.where(vis, obs.depth, np.nan))
+    out = IBVS(IBVSConfig(lam=0.008, dt=1.0, interaction=mode), K, UV_DES, Z_DES).compute(hidden)
+    three = IBVS(IBVSConfig(lam=0.008, dt=1.0, interaction=mode), K, UV_DES[vis], Z_DES[vis])
+    ref = three.compute(ServoObservation(obs.uv[vis], np.ones(3, bool), obs.depth[vis]))
+    assert out.valid and out.info["n_points"] == 3 and out.info["rank"] == 6
+    np.testing.assert_allclose(out.twist, ref.twist, rtol=1e-12, atol=1e-15)
+    assert out.info["error_norm"] == pytest.approx(np.linalg.norm(obs.uv[vis] - UV_DES[vis]))
+    full = IBVS(IBVSConfig(lam=0.008, dt=1.0, interaction=mode), K, UV_DES, Z_DES).compute(obs)
+    assert not np.allclose(full.twist, out.twist)  # the hidden point did count when visible

@@ -24,10 +24,21 @@ def test_cells_are_clipped_to_the_grid():
         g.cell_of(math.nan, 3.0)
 
 
-def test_low_resolution_grid_has_a_partial_last_cell():
-    g = Grid(177, 144, 8)
-    assert g.shape == (23, 18)
-    assert g.cell_of(176.0, 143.0) == (22, 17)
+def test_low_resolution_grid_has_full_cells_only():
+    g = Grid(177, 144, 8)  # Section 7: 22 x 18 cells, the 177th pixel column joins the last one
+    assert g.shape == (22, 18)
+    assert g.cell_of(167.9, 135.9) == (20, 16)
+    assert g.cell_of(168.0, 136.0) == (21, 17)
+    assert g.cell_of(176.0, 143.0) == (21, 17)  # past the last full cell: the border cell
+    assert g.cell_of(176.99, 143.99) == (21, 17)
+    assert g.scaled((21, 17)) == (1.0, 1.0)
+    # an area on the border column reaches the image edge, as its cell does
+    assert Area((21, 17), (3, 3)).pixel_rect(g) == (160.0, 128.0, 177.0, 144.0)
+    assert Area((10, 8), (3, 3)).pixel_rect(g) == (72.0, 56.0, 96.0, 80.0)
+    assert Area((31, 23), (3, 3)).pixel_rect(Grid(640, 480, 20)) == (600.0, 440.0, 640.0, 480.0)
+    assert Grid(641, 481, 20).shape == (32, 24)
+    with pytest.raises(ValueError, match="fewer than 2 cells"):
+        Grid(39, 100, 20)  # 1.95 cells across: one full cell
 
 
 def test_area_bounds_distance_and_pixels():

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from test_control_learning import move
 from vsrl.control import (ActionSet, AgentConfig, Area, Grid, NNQLearning, NNRLConfig, NNRLController,
                           NNSarsa, QNetConfig, QNetwork, Sample, SampleDatabase, ServoObservation)
-
-
 
 
 def make_net(seed=0, shape=(32, 24), **cfg):
@@ -182,7 +181,7 @@ def action_sequence(seed, kind=NNQLearning, n=300):
     for _ in range(n):
         out = ctl.compute(ServoObservation(p[None], [True], [1.0]))
         seq.append(out.info["action"])
-        p = np.clip(p + 8.0 * np.array([-out.twist[4], out.twist[3]]) / math.radians(1), 0, [639, 479])
+        p = move(p, out.twist)  # production speed: 1 deg (about 10 px) per iteration
     return seq
 
 

@@ -13,11 +13,13 @@ from vsrl.vision import Intrinsics
 
 GRID = Grid(640, 480, 20)
 INTR = Intrinsics.from_fovy(45.0, 640, 480)
+# Production speed on the paper's clock (dt = 1 s): an angular action of 1 deg/s turns the camera
+# 1 deg per iteration, which moves the feature near Table 1's start by 10.5 px (0.42 px per
+# iteration at 0.04 s, measured on the arm), about half a 20 px cell.
+PX_PER_ITERATION = 10.5
 
 
-
-
-def controller(seed, kind="angular", magnitude=math.radians(3.0)):
+def controller(seed, kind="angular", magnitude=math.radians(1.0)):
     actions = ActionSet(kind=kind, magnitude=magnitude)
     net = QNetwork(GRID.shape, 4, QNetConfig(), torch.Generator().manual_seed(seed))
     agent = NNQLearning(net, SampleDatabase(grid_shape=GRID.shape), AgentConfig(),
@@ -38,13 +40,15 @@ def test_cell_moves_follow_the_interaction_matrix():
 
 
 def steps_to_area(ctl, area, start=(377.4, 289.6), limit=3000):
-    """Feature moved by the angular actions at 0.42 px/iteration per deg/s (Table 1 start)."""
+    """Iterations until the feature (Table 1 start) is in ``area``, moved PX_PER_ITERATION per
+    iteration of a 1 deg/s action (+wx down, +wy left)."""
     p = np.array(start)
+    per_rad = PX_PER_ITERATION / math.radians(1.0)
     for k in range(limit):
         out = ctl.compute(ServoObservation(p[None, :], [True], [1.0]), area)
         if out.reason == "in area":
             return k
-        p = p + np.array([-out.twist[4], out.twist[3]]) / math.radians(1.0) * 0.42
+        p = p + np.array([-out.twist[4], out.twist[3]]) * per_rad
     return limit
 
 
@@ -56,8 +60,10 @@ def test_rehearsal_gives_a_direct_path_from_the_table1_start():
                         INTR, RehearsalConfig(episodes=20), np.random.default_rng(seed + 7))
         assert info["database_size"] > 0 and info["rehearsal_steps"] > 0
         rehearsed.append(steps_to_area(ctl, area))
-    # 9 cells (L1) to area 1 at 3 deg/s: about 16 iterations per 20 px cell, so ~144 at best.
-    assert max(rehearsed) < 250, rehearsed
+    # 9 cells (L1), 77 px across and 90 px down to area 1: 8 + 9 = 17 iterations at best; from
+    # scratch (episodes=0) seeds 0-3 never get there in 3000 iterations, seeds 4-5 take ~1200.
+    print(f"\nrehearsed, iterations from the Table 1 start to area 1: {rehearsed}")
+    assert max(rehearsed) <= 1.5 * 17, rehearsed
 
 
 def test_zero_episodes_changes_nothing():

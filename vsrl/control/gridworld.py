@@ -24,9 +24,11 @@ Cell = tuple[int, int]
 class Grid:
     """Grid of ``cell_px`` square cells over a ``width_px x height_px`` image.
 
-    The last column/row may be partial when the size is not a multiple of the cell
-    (177 x 144 at 8 px -> 23 x 18 cells). Cell (col, row) covers pixel coordinates
-    ``[col*cell_px, (col+1)*cell_px)`` in u and likewise in v.
+    Full cells only: ``ncols = width_px // cell_px``, ``nrows = height_px // cell_px``
+    (177 x 144 at 8 px -> 22 x 18 cells; 640 x 480 at 20 px -> 32 x 24, Fig 4). Cell
+    (col, row) covers pixel coordinates ``[col*cell_px, (col+1)*cell_px)`` in u and
+    likewise in v, except that the last column/row also takes the pixels past the last
+    full cell (u in [176, 177) at 177 px, 8 px cells), as ``cell_of`` clamps to the grid.
     """
 
     width_px: int
@@ -43,11 +45,11 @@ class Grid:
 
     @property
     def ncols(self) -> int:
-        return math.ceil(self.width_px / self.cell_px)
+        return self.width_px // self.cell_px
 
     @property
     def nrows(self) -> int:
-        return math.ceil(self.height_px / self.cell_px)
+        return self.height_px // self.cell_px
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -55,7 +57,8 @@ class Grid:
         return self.ncols, self.nrows
 
     def cell_of(self, u: float, v: float) -> Cell:
-        """Cell (col, row) of the pixel (u, v); points off the image map to the border cell."""
+        """Cell (col, row) of the pixel (u, v); pixels past the last full cell and points off
+        the image map to the border cell."""
         if not (math.isfinite(u) and math.isfinite(v)):
             raise ValueError(f"pixel must be finite, got ({u!r}, {v!r})")
         col = min(max(math.floor(u / self.cell_px), 0), self.ncols - 1)
@@ -118,11 +121,13 @@ class Area:
         return int(dc + dr)
 
     def pixel_rect(self, grid: Grid) -> tuple[float, float, float, float]:
-        """(u_min, v_min, u_max, v_max) [px] of the area's outline, clipped to the image."""
+        """(u_min, v_min, u_max, v_max) [px] of the area's outline, clipped to the image; an
+        area reaching the last column/row extends to the image edge, as that cell does."""
         c0, r0, c1, r1 = self.bounds
         cp = grid.cell_px
-        return (float(max(c0 * cp, 0)), float(max(r0 * cp, 0)),
-                float(min((c1 + 1) * cp, grid.width_px)), float(min((r1 + 1) * cp, grid.height_px)))
+        u1 = grid.width_px if c1 >= grid.ncols - 1 else (c1 + 1) * cp
+        v1 = grid.height_px if r1 >= grid.nrows - 1 else (r1 + 1) * cp
+        return (float(max(c0 * cp, 0)), float(max(r0 * cp, 0)), float(u1), float(v1))
 
 
 def distance(cell: Cell, area: Area) -> int:

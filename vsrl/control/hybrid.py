@@ -1,13 +1,15 @@
 """The two-step hybrid NN-RL / IBVS controller (paper Section 5, Fig 3).
 
 Step 1 (centring): NN-RL drives the tracked feature until it lies in area 1.
-Step 2 (approach): IBVS on all points while the tracked feature lies in area 2 and
-the points IBVS needs are visible; NN-RL (towards area 2) otherwise. The controllers
-are switched, never blended: while NN-RL is active its single-component action twist
-is sent alone. Learning continues online in both steps: the network trains on the
-database every iteration, also while IBVS drives. The servo is done when every point
-is visible and the error norm is under ``tolerance_px``; the controller then returns
-a zero twist. The step never goes back from 2 to 1.
+Step 2 (approach): IBVS while the tracked feature lies in area 2, NN-RL (towards
+area 2) otherwise. Inside area 2 with a point out of view, IBVS runs on the visible
+points, or a recovery motion brings the lost points back (rule in
+:class:`HybridController`). The controllers are switched, never blended: while NN-RL
+is active its single-component action twist is sent alone. Learning continues online
+in both steps: the network trains on the database every iteration, also while IBVS
+or the recovery drives. The servo is done when every point is visible and the error
+norm is under ``tolerance_px``; the controller then returns a zero twist. The step
+never goes back from 2 to 1.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 
 from . import _checks
 from .gridworld import Area
-from .ibvs import IBVS
+from .ibvs import IBVS, saturate
 from .nnrl import NNRLController
 from .observation import ControlOutput, ServoObservation, error_norm
 
@@ -28,25 +30,68 @@ from .observation import ControlOutput, ServoObservation, error_norm
 class HybridConfig:
     """Attributes:
         tolerance_px: error-norm tolerance [px] that ends the servo (> 0).
-        require_all_visible: IBVS only with every point visible (DESIGN.md); if False,
-            IBVS runs whenever at least ``ibvs.config.min_points`` are usable.
+        require_all_visible: what step 2 does inside area 2 when some point is not usable
+            (out of view, or without a depth estimate). False (default): IBVS on the usable
+            points if there are at least ``ibvs.config.min_points`` of them, the recovery
+            motion otherwise. True: IBVS only with every point usable, the recovery motion
+            whenever one is not. Both end the old deadlock (True used to mean NN-RL, which
+            returns a zero twist inside its area). See :class:`HybridController`.
+        recovery_step_m: camera displacement of the recovery motion per control iteration
+            [m] (> 0); the twist is this over ``ibvs.config.dt``. Default 0.01 m, the
+            paper's 1 cm/s linear action on its 1 s clock.
     """
 
     tolerance_px: float = 5.0
-    require_all_visible: bool = True
+    require_all_visible: bool = False
+    recovery_step_m: float = 0.01
 
     def __post_init__(self) -> None:
         _checks.positive("tolerance_px", self.tolerance_px)
         if not isinstance(self.require_all_visible, bool):
             raise ValueError(f"require_all_visible must be a bool, got {self.require_all_visible!r}")
+        _checks.positive("recovery_step_m", self.recovery_step_m)
 
 
 class HybridController:
     """Fig 3. ``nnrl`` tracks the point ``nnrl.config.tracked_index``.
 
+    Each iteration, with ``c`` the tracked feature's cell (measured, or estimated from
+    the other points while it is out of view, see ``nnrl.py``):
+
+    1. every point visible and the error norm under ``tolerance_px``: done, zero twist.
+    2. step 1: NN-RL towards area 1 until ``c`` is in area 1, then step 2 (same iteration).
+    3. step 2, ``c`` outside area 2 (or nothing visible): NN-RL towards area 2.
+    4. step 2, ``c`` inside area 2 (the held NN-RL action ends here and is stored), with
+       ``U`` the points IBVS can use (``ibvs.usable``: visible, with a depth if needed):
+
+       a. every point in ``U``: IBVS (Eq 5) on all points, the paper's step 2;
+       b. some point not in ``U``, ``require_all_visible`` False, ``|U| >=
+          ibvs.config.min_points`` (3) and the error norm over ``U`` still at or over
+          ``tolerance_px``: IBVS on the points of ``U`` only (their rows of ``e`` and
+          ``L``). Three points at their desired pixels fix the camera pose up to the
+          P3P ambiguity, whose other solutions lie far from the goal, so the camera heads
+          for the desired pose and the lost points come back on the way (if not by the
+          time ``U`` is within tolerance, 4c);
+       c. otherwise (fewer than ``min_points`` usable, ``require_all_visible`` True, the
+          usable points already within tolerance, or IBVS gave no command, e.g. a
+          rank-deficient ``L``): the *recovery motion*, a pure translation of
+          ``recovery_step_m`` per iteration away from the tracked feature along its line
+          of sight (the ray through its pixel, from the controller's intrinsics). The
+          tracked feature keeps its pixel, so it stays in area 2, and every other point's
+          image converges onto that pixel as the camera backs off (a point P seen from
+          ``k`` steps back is at ``P + k s d``, whose projection tends to that of ``d``),
+          so the lost points re-enter the image, points behind the camera included.
+          4a/4b take over as soon as enough points are usable.
+
+    Without 4b/4c the old rule (IBVS only with all points visible, NN-RL otherwise)
+    deadlocked: NN-RL was asked to reach area 2, was already in it and returned a zero
+    twist for ever. With nothing visible the twist is zero (NN-RL's "no feature
+    visible"); the episode loop ends such a run after ``lost_target_iterations``.
+
     Args:
         nnrl: the NN-RL controller (its own area is ignored: area 1/2 are passed in).
-        ibvs: the IBVS controller; its ``uv_desired`` defines the error norm.
+        ibvs: the IBVS controller; its ``uv_desired`` defines the error norm, its
+            intrinsics and ``dt`` the recovery motion.
         area1, area2: areas of interest of steps 1 and 2.
         config: :class:`HybridConfig`.
     """
@@ -65,17 +110,39 @@ class HybridController:
         self.step = 1
         self.nnrl.reset()
 
-    def _ibvs_allowed(self, obs: ServoObservation) -> bool:
+    def _why_not_ibvs(self, obs: ServoObservation, usable: np.ndarray) -> str:
+        """Rule 4: "" if IBVS may drive (4a, 4b), else why the recovery motion (4c) does."""
+        n, n_min = int(np.count_nonzero(usable)), self.ibvs.config.min_points
+        if n == obs.n_points:
+            return ""
         if self.config.require_all_visible:
-            return bool(np.all(obs.visible)) and bool(np.all(self.ibvs.usable(obs)))
-        return int(np.count_nonzero(self.ibvs.usable(obs))) >= self.ibvs.config.min_points
+            return f"{obs.n_points - n} point(s) not usable"
+        if n < n_min:
+            return f"{n} usable point(s) < {n_min}"
+        if error_norm(obs.uv, self.ibvs.uv_desired, usable) < self.config.tolerance_px:
+            return "usable points within tolerance, others lost"
+        return ""
+
+    def recovery_twist(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rule 4c for the tracked pixel ``uv`` (clipped to the image): the twist (6,) that
+        backs the camera off along its line of sight by ``recovery_step_m`` per iteration,
+        and that line's unit direction (3,) in the optical frame."""
+        K = self.ibvs.intrinsics
+        u, v = np.clip(np.asarray(uv, dtype=float), 0.0, [K.width - 1, K.height - 1])
+        ray = np.array([(u - K.u0) / K.fu, (v - K.v0) / K.fv, 1.0])
+        ray /= np.linalg.norm(ray)
+        twist = np.zeros(6)
+        twist[:3] = -(self.config.recovery_step_m / self.ibvs.config.dt) * ray
+        twist, _ = saturate(twist, self.ibvs.config.max_linear, self.ibvs.config.max_angular)
+        return twist, ray
 
     def compute(self, obs: ServoObservation) -> ControlOutput:
-        """One iteration. ``info`` always holds: controller ("nnrl" | "ibvs" | "none"),
-        delta (1 while NN-RL is active, else 0), step (1 | 2), state (col, row) or None,
-        action (-1 unless NN-RL), reward (NaN unless a sample completed), q_values
-        (n_actions,), error_norm [px] (over all points; NaN unless all visible), done,
-        plus ``ibvs`` / ``nnrl`` sub-dicts of the active controller's own info."""
+        """One iteration (rules in the class docstring). ``info`` always holds: controller
+        ("nnrl" | "ibvs" | "recovery" | "none"), delta (1 while NN-RL is active, else 0),
+        step (1 | 2), state (col, row) or None, action (-1 unless NN-RL), reward (NaN
+        unless a sample completed), q_values (n_actions,), error_norm [px] (over all
+        points; NaN unless all visible), done, plus an ``ibvs`` / ``nnrl`` / ``recovery``
+        sub-dict of the active controller's own info (recovery: reason, n_usable, ray)."""
         all_visible = bool(np.all(obs.visible))
         enorm = error_norm(obs.uv, self.ibvs.uv_desired) if all_visible else math.nan
         done = all_visible and enorm < self.config.tolerance_px
@@ -93,18 +160,25 @@ class HybridController:
             self.step = 2
             info["step"] = 2
 
-        use_ibvs = (self.step == 2 and cell is not None and self.area2.contains(cell)
-                    and self._ibvs_allowed(obs))
-        if use_ibvs:
+        if self.step == 2 and cell is not None and self.area2.contains(cell):
             r = self.nnrl.interrupt(obs, self.area2)
             if not math.isnan(r):
                 info["reward"] = r
-            if cell is not None:  # before the pass, which may run in the background
-                info["q_values"] = self.nnrl.agent.q_values(cell)
+            # Q-values before the pass, which may run in the background
+            info["q_values"] = self.nnrl.agent.q_values(cell)
             self.nnrl.train()
-            out = self.ibvs.compute(obs)
-            info.update(controller="ibvs", ibvs=out.info)
-            return ControlOutput(out.twist, out.valid, out.reason, info)
+            usable = self.ibvs.usable(obs)
+            why = self._why_not_ibvs(obs, usable)
+            if not why:
+                out = self.ibvs.compute(obs)
+                if out.valid:
+                    info.update(controller="ibvs", ibvs=out.info)
+                    return ControlOutput(out.twist, out.valid, out.reason, info)
+                why = f"IBVS: {out.reason}"
+            twist, ray = self.recovery_twist(self.nnrl.tracked_pixel(obs)[0])
+            info.update(controller="recovery",
+                        recovery={"reason": why, "n_usable": int(np.count_nonzero(usable)), "ray": ray})
+            return ControlOutput(twist, True, f"recovery: {why}", info)
 
         out = self.nnrl.compute(obs, self.area1 if self.step == 1 else self.area2)
         sub = out.info

@@ -155,8 +155,14 @@ class IBVS:
     def compute(self, obs: ServoObservation) -> ControlOutput:
         """Twist (6,) [m/s, rad/s] for this iteration; see the module docstring.
 
+        Only the ``usable`` points enter: ``e`` and ``L`` are built from their rows alone,
+        in the same order, so a point out of view changes nothing but the two rows it drops
+        (three points give the 6 x 6 ``L`` of rank 6 away from degenerate configurations).
+        Fewer than ``min_points`` usable points or a rank-deficient ``L`` give a zero twist
+        with ``valid`` False.
+
         ``info``: error_norm [px] over the used points, lambda, rank, condition
-        (of the controlled columns of L), n_points, saturation factor.
+        (of the controlled columns of L), n_points (used), saturation factor.
         """
         if obs.n_points != self.uv_desired.shape[0]:
             raise ValueError(f"observation has {obs.n_points} points, controller expects {self.uv_desired.shape[0]}")

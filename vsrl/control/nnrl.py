@@ -1,12 +1,16 @@
 """The NN-RL controller: decision period, samples and online training (Algorithm 1).
 
-Decision period. At 1 deg/s and dt = 0.04 s a feature moves about 0.4 px per
-iteration, so a 20 px cell changes only every ~50 iterations; deciding every
-iteration would make Eq 18 pay 0 almost always. An action is therefore *held*:
+Decision period. An action's twist is applied for whole control iterations. On the
+paper's clock (dt = 1 s) a 1 deg/s action turns the camera 1 deg per iteration and
+moves a feature about 10 px, half a 20 px cell; at dt = 0.04 s with the same 1 deg/s
+it moves 0.4 px, so a cell changes only every ~50 iterations (the real-time variant
+therefore uses 25 deg/s, again 1 deg per iteration). Deciding every iteration would
+make Eq 18 pay 0 whenever the cell has not changed yet, so an action is *held*:
 
 * ``hold="cell_change"`` (default): until the tracked feature's cell changes, or
-  ``max_hold`` iterations pass (default 100, twice the ~50 of a cell crossing, so an
-  action pushing against the image border still ends and is paid 0);
+  ``max_hold`` iterations pass (default 100, so an action pushing against the image
+  border still ends and is paid 0; a cell crossing takes ~2 iterations at 1 deg per
+  iteration, ~50 at 1 deg/s with dt = 0.04 s);
 * ``hold="fixed"``: for exactly ``hold_iterations`` iterations (default 50).
 
 When a held action ends, the sample (s, a, r, s', a') is completed (a' is chosen at
