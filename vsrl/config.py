@@ -143,7 +143,10 @@ class RLSection(Section):
     epsilon: Unit = 0.1
     hold: Literal["cell_change", "fixed"] = "cell_change"
     hold_iterations: PositiveInt = 50
-    max_hold: PositiveInt = 100
+    # Longest hold of one NN-RL action [iterations]: 5 deg (or 5 cm) on the paper's clock,
+    # where a cell crossing takes ~2. Never reached in tasks 6_2_*, 6_3_hybrid, 7_2 (seeds
+    # 0-2: the same runs with 5 and 100); it bounds an action that cannot change the cell.
+    max_hold: PositiveInt = 5
     # Warm start on the grid world before the servo (vsrl.control.rehearsal); 0 = from scratch.
     rehearsal_episodes: Annotated[int, Field(ge=0)] = 20
     rehearsal_max_steps: PositiveInt = 60

@@ -8,9 +8,9 @@ therefore uses 25 deg/s, again 1 deg per iteration). Deciding every iteration wo
 make Eq 18 pay 0 whenever the cell has not changed yet, so an action is *held*:
 
 * ``hold="cell_change"`` (default): until the tracked feature's cell changes, or
-  ``max_hold`` iterations pass (default 100, so an action pushing against the image
-  border still ends and is paid 0; a cell crossing takes ~2 iterations at 1 deg per
-  iteration, ~50 at 1 deg/s with dt = 0.04 s);
+  ``max_hold`` iterations pass (default 5, so an action pushing against the image
+  border still ends and is paid 0 after at most 5 deg of rotation; a cell crossing
+  takes ~2 iterations at the paper's 1 deg per iteration);
 * ``hold="fixed"``: for exactly ``hold_iterations`` iterations (default 50).
 
 When a held action ends, the sample (s, a, r, s', a') is completed (a' is chosen at
@@ -62,7 +62,7 @@ class NNRLConfig:
 
     hold: str = "cell_change"
     hold_iterations: int = 50
-    max_hold: int = 100
+    max_hold: int = 5
     tracked_index: int = 0
     explore: bool = True
     learn: bool = True
