@@ -1,5 +1,6 @@
 """Task regression: every scenario in tasks/ runs headless to its documented outcome
-(issue 5 point 8). These are the long runs of the suite (about 20-40 s each on 2 cores)."""
+(issue 5 point 8, issue 11 point 4). These are the long runs of the suite (about 10-40 s
+each on 2 cores)."""
 
 from pathlib import Path
 
@@ -10,20 +11,26 @@ from servo_helpers import run_config
 
 TASKS = Path(__file__).resolve().parents[1] / "tasks"
 
-# scenario: (iteration budget, all points must stay visible). The budget is the documented
-# outcome: README "Scenarios" lists the measured iterations of seed 0 for each.
+# scenario: (documented iterations of seed 0, all points must stay visible, first iteration
+# of step 2 or None). README "Results" lists these outcomes (paper's 1 s clock unless the name
+# ends in _realtime); the test allows 10 % more iterations and 5 more of step 1, so a change
+# that slows a task by more than that fails here.
 EXPECTED = {
-    "6_1_1_ideal_qlearning": (2000, True),
-    "6_1_1_ideal_sarsa": (2000, True),
-    "6_1_2_noise_qlearning": (2000, True),
-    "6_1_2_noise_sarsa": (2000, True),
-    "6_2_1_calibration": (2500, False),  # Table 2: fewer than 3 points visible at the start
-    "6_2_2_modeling": (2500, False),
-    "6_3_hybrid": (2500, True),
-    "6_3_ibvs": (2500, True),
-    "7_1_experiment1": (2500, True),
-    "7_2_experiment2": (2500, False),  # one blob visible at the start
+    "6_1_1_ideal_qlearning": (664, True, 20),
+    "6_1_1_ideal_qlearning_realtime": (664, True, 20),
+    "6_1_1_ideal_sarsa": (665, True, 18),
+    "6_1_2_noise_qlearning": (351, True, 20),
+    "6_1_2_noise_sarsa": (358, True, 19),
+    "6_2_1_calibration": (760, False, 15),  # Table 2: fewer than 3 points visible at the start
+    "6_2_2_modeling": (662, False, 15),
+    "6_3_hybrid": (917, True, 21),
+    "6_3_hybrid_realtime": (1065, True, 21),
+    "6_3_ibvs": (1106, True, None),
+    "6_3_ibvs_realtime": (1106, True, None),
+    "7_1_experiment1": (172, True, 8),
+    "7_2_experiment2": (330, False, 43),  # one blob visible at the start
 }
+MARGIN = 1.10
 
 
 def test_every_task_has_a_documented_outcome():
@@ -33,7 +40,8 @@ def test_every_task_has_a_documented_outcome():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_scenario_reaches_its_documented_outcome(name):
-    budget, keep_visible = EXPECTED[name]
+    documented, keep_visible, step1_end = EXPECTED[name]
+    budget = int(documented * MARGIN)
     result, arrays, dp, dr = run_config((TASKS / f"{name}.toml").read_text(), max_iterations=budget)
     lost = int(np.count_nonzero(~np.all(arrays["visible"], axis=1)))
     print(f"{name}: {result.status} in {result.iterations} iterations, lost-feature iterations "
@@ -44,6 +52,10 @@ def test_scenario_reaches_its_documented_outcome(name):
     if "ibvs" not in name:
         delta, step = arrays["delta"], arrays["step"]
         assert delta[0] == 1, "NN-RL drives step 1"
+        # On the paper's clock one action moves the feature half a cell per iteration, so
+        # step 1 is short (it took ~450 iterations at 1 deg/s on a 0.04 s period).
+        step2_from = int(np.argmax(step == 2)) + 1  # iteration numbers start at 1
+        assert step2_from <= step1_end + 5, step2_from
         assert np.any(step == 2) and np.any(delta == 0), "step 2 hands over to IBVS"
         if name.startswith("6_1_1"):
             # Section 6.1.1: the small second area keeps NN-RL active as step 2 begins.
