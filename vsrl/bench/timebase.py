@@ -65,30 +65,38 @@ def _relative_errors(env, steps, dt, repeats):
     return worst_t, worst_r
 
 
-def _median_step_ms(env, dt, iterations, render):
-    env.task.render_images = render
-    env.reset()
-    times = []
+def _interleaved_step_ms(envs: list, dts: list, iterations: int, render: bool) -> list[float]:
+    """Median env.step [ms] of each environment, timed in turn within every iteration so that
+    a shared machine's changing load falls on all clocks alike."""
+    for env in envs:
+        env.task.render_images = render
+        env.reset()
+    times = [[] for _ in envs]
     for k in range(iterations):
         step = STEPS[k % len(STEPS)] * 0.2  # small steps: stay near the start pose
-        t0 = time.perf_counter()
-        env.step(step / dt)
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+        for i, (env, dt) in enumerate(zip(envs, dts)):
+            t0 = time.perf_counter()
+            env.step(step / dt)
+            times[i].append(time.perf_counter() - t0)
+    return [1e3 * float(np.median(t)) for t in times]
 
 
 def run_timebase_benchmark(iterations: int = 200) -> list[ClockReport]:
     prepare_process()
     from vsrl.sim.task import SceneConfig, make_environment
 
-    reports = []
-    for name, (dt, sub) in CLOCKS.items():
+    envs, errors = [], []
+    for dt, sub in CLOCKS.values():
         env = make_environment(SceneConfig(control_dt=dt, physics_substeps=sub))
         env.task.render_images = False
-        t_err, r_err = _relative_errors(env, STEPS, dt, repeats=3)
-        bare = _median_step_ms(env, dt, iterations, render=False)
-        rendered = _median_step_ms(env, dt, iterations, render=True)
-        reports.append(ClockReport(name, dt, sub, bare, rendered, t_err, r_err))
+        errors.append(_relative_errors(env, STEPS, dt, repeats=3))
+        envs.append(env)
+    dts = [dt for dt, _ in CLOCKS.values()]
+    bare = _interleaved_step_ms(envs, dts, iterations, render=False)
+    rendered = _interleaved_step_ms(envs, dts, iterations, render=True)
+    reports = [ClockReport(name, dt, sub, b, r, t_err, r_err)
+               for (name, (dt, sub)), b, r, (t_err, r_err) in zip(CLOCKS.items(), bare, rendered, errors)]
+    for env in envs:
         env.task.camera.close()
         env.physics.free()
     return reports
