@@ -96,7 +96,9 @@ def test_a_run_that_never_sees_the_target_still_writes_its_outputs(tmp_path):
     assert (out / "checkpoint.pt").is_file()
 
 
-def test_partial_visibility_never_reaches_ibvs():
+def test_partial_visibility_reaches_ibvs_only_with_three_points():
+    """Inside area 2 (rule 4 of HybridController): IBVS on all four points, IBVS on the three
+    visible ones, and with fewer the recovery motion; never a rank-deficient IBVS."""
     ep = episode()
     hybrid, ibvs = ep.controller, ep.controller.ibvs
     fed = []
@@ -104,13 +106,15 @@ def test_partial_visibility_never_reaches_ibvs():
     ibvs.compute = lambda obs: fed.append(obs.visible.copy()) or compute(obs)
     hybrid.step = 2
     near = ep.uv_desired + 3.0  # inside area 2, error above the tolerance
-    for hidden in ([], [3], [0, 2], [0, 1, 2]):
+    expected = {(): "ibvs", (3,): "ibvs", (0, 2): "recovery", (0, 1, 2): "recovery"}
+    for hidden, controller in expected.items():
         visible = np.ones(4, bool)
-        visible[hidden] = False
+        visible[list(hidden)] = False
         uv = np.where(visible[:, None], near, np.nan)
         out = hybrid.compute(ServoObservation(uv=uv, visible=visible, depth=ep.Z_desired.copy()))
-        assert out.info["controller"] == ("ibvs" if not hidden else "nnrl"), hidden
-    assert len(fed) == 1 and fed[0].all()
+        assert out.info["controller"] == controller, hidden
+        assert out.valid and np.linalg.norm(out.twist) > 0, hidden
+    assert [int(v.sum()) for v in fed] == [4, 3]
     # IBVS alone refuses fewer points than it needs instead of inverting a rank-deficient matrix.
     visible = np.array([True, True, False, False])
     out = compute(ServoObservation(uv=np.where(visible[:, None], near, np.nan), visible=visible,
