@@ -192,7 +192,8 @@ def run_table3_episode(job: dict) -> dict:
     "interrupted" (not stored)."""
     record = {k: job[k] for k in ("controller", "seed", "task", "overrides", "max_iterations",
                                   "digest")}
-    record.update(host=platform.node(), pid=os.getpid())
+    # The code an episode ran (a report may be summarised later, at another commit).
+    record.update(host=platform.node(), pid=os.getpid(), git_commit=_git_commit())
     t0 = time.perf_counter()
     if _should_stop():  # queued before the stop: do not spend a build on it
         return {**record, "status": "interrupted", "converged": False}
@@ -456,6 +457,7 @@ def build_summary(records: dict, jobs: list[dict], head: dict, *, stale: int = 0
         "controllers": {name: controller_stats(name, per[name]) for name in TASKS},
         "paired_hybrid_minus_ibvs": paired_stats(records, seeds),
         "runs": [run_row(records[(n, s)]) for s in seeds for n in TASKS if (n, s) in records],
+        "episode_commits": sorted({str(r.get("git_commit", "not recorded")) for r in records.values()}),
     }
     return to_jsonable(summary)
 
@@ -488,7 +490,8 @@ def _header_lines(s: dict) -> list[str]:
              f"- date: {h['date_utc']}",
              f"- machine: {m['node']}, {m['processor']}, {m['cpu_count']} CPUs, Python "
              f"{m['python']}, MUJOCO_GL={m['mujoco_gl']}",
-             f"- git commit: {h['git_commit']}",
+             f"- git commit: {h['git_commit']} (summary written); episodes ran at: "
+             + ", ".join(s.get("episode_commits") or ["-"]),
              f"- seeds: {_seed_range(h['seeds'])}",
              "- tasks: " + ", ".join(f"`{t}`" for t in h["tasks"].values())]
     if h["overrides"] or h["max_iterations_override"] is not None:
