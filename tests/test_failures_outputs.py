@@ -26,7 +26,11 @@ def test_sigint_stops_the_run_and_writes_every_output(tmp_path):
     env = dict(os.environ, MUJOCO_GL="egl")
     proc = subprocess.Popen([sys.executable, "-m", "vsrl.run", TASK, "--out", str(out), *FAST,
                              "--rerun", "save", "--max-iterations", "100000",
-                             "--set", "controller.tolerance_px=0.001"],
+                             "--set", "controller.tolerance_px=0.001",
+                             # The full warm start: with 2 rehearsal episodes NN-RL can lose
+                             # the target within ~90 iterations (~2 s of wall time on a quiet
+                             # machine), and the run must still be going when Ctrl-C comes.
+                             "--set", "rl.rehearsal_episodes=20"],
                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         # The recording file is opened after the build, just before the loop starts.
