@@ -84,21 +84,6 @@ def test_same_seed_gives_the_same_trajectory():
     assert np.abs(p1 - p3).max() > 1e-4
 
 
-def displacement(obs0, obs1) -> np.ndarray:
-    """The optical frame's motion between two observations as a twist (log of cMc1)."""
-    import pinocchio as pin
-
-    cMc1 = poses.inverse(obs0["camera_pose"]) @ obs1["camera_pose"]
-    return pin.log6(pin.SE3(cMc1[:3, :3], cMc1[:3, 3])).vector
-
-
-def commanded(twist_per_iteration) -> np.ndarray:
-    """The displacement a constant camera twist gives over one iteration (log of its exp)."""
-    import pinocchio as pin
-
-    return pin.log6(pin.exp6(pin.Motion(np.asarray(twist_per_iteration, float)))).vector
-
-
 # Per-iteration camera steps of the size the controllers send on the paper's clock: NN-RL
 # actions (1 deg about x, then about y: an action switch) and a large IBVS step.
 ACTION_WX = np.array([0, 0, 0, np.radians(1.0), 0, 0])
@@ -115,7 +100,7 @@ def test_twist_moves_the_camera_as_commanded_on_the_paper_clock(plant):
     obs0 = env.reset().observation
     for step in [ACTION_WX] * 2 + [ACTION_WY] * 2 + [IBVS_STEP] * 3:
         obs1 = env.step(step / 1.0).observation
-        moved, wanted = displacement(obs0, obs1), commanded(step)
+        moved, wanted = poses.displacement_twist(obs0["camera_pose"], obs1["camera_pose"]), step
         for part in (slice(0, 3), slice(3, 6)):
             size = np.linalg.norm(wanted[part])
             if size > 0:
@@ -134,7 +119,8 @@ def test_twist_is_tracked_at_the_camera_frame_rate_after_the_servo_settles():
     for k in range(4):
         obs1 = env.step(IBVS_STEP / 0.04).observation
         if k:
-            moved, wanted = displacement(obs0, obs1), commanded(IBVS_STEP)
+            moved = poses.displacement_twist(obs0["camera_pose"], obs1["camera_pose"])
+            wanted = IBVS_STEP
             for part in (slice(0, 3), slice(3, 6)):
                 assert np.linalg.norm(moved[part] - wanted[part]) < 0.03 * np.linalg.norm(wanted[part])
         obs0 = obs1

@@ -197,30 +197,17 @@ def run_table3_episode(job: dict) -> dict:
     t0 = time.perf_counter()
     if _should_stop():  # queued before the stop: do not spend a build on it
         return {**record, "status": "interrupted", "converged": False}
-    ep = None
-    from vsrl.sweeps.worker import _free  # shared release of renderer + physics
+    from vsrl.sweeps.worker import run_summarized  # the sweeps' build-run-summarise-release
 
     try:
-        from vsrl.build import build_episode
-        from vsrl.episode import run_episode
-        from vsrl.telemetry import summarize
-
         cfg = load_text(job["task_text"], job["task"], list(job["overrides"]))
-        ep = build_episode(cfg, job["task"])
-        result = run_episode(ep, max_iterations=cfg.controller.max_iterations,
-                             should_stop=_should_stop)
-        s = summarize(result.trajectory, task=cfg.task.name, controller=job["controller"],
-                      seed=cfg.run.seed, status=result.status, converged=result.converged,
-                      desired_xyz_o=cfg.desired.position, desired_rpy_deg_o=cfg.desired.rpy_deg,
-                      wall_time_s=result.wall_time_s)
+        result, s = run_summarized(cfg, job["task"], should_stop=_should_stop)
         record.update(status=result.status, converged=bool(result.converged), error="",
                       **{k: to_jsonable(s.get(k)) for k in RUN_METRICS},
                       error_norm=to_jsonable(result.trajectory.arrays()["error_norm"]))
     except Exception as exc:  # noqa: BLE001 - a failing episode is recorded, the report goes on
         record.update(status="error", converged=False, error=f"{type(exc).__name__}: {exc}",
                       traceback=traceback.format_exc(limit=5))
-    finally:
-        _free(ep)
     record["wall_time_s"] = time.perf_counter() - t0
     record["finished_at"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     return record

@@ -41,28 +41,25 @@ class ClockReport:
 
 
 def _relative_errors(env, steps, dt, repeats):
-    import pinocchio as pin
-
+    """Worst relative error of the camera's displacement over one iteration against the
+    commanded step, (translation, rotation)."""
     from vsrl.sim import poses
 
-    worst_t, worst_r = 0.0, 0.0
+    worst = np.zeros(2)
     obs0 = env.reset().observation
     for step in steps:
         for k in range(repeats):
             obs1 = env.step(step / dt).observation
-            cMc1 = poses.inverse(obs0["camera_pose"]) @ obs1["camera_pose"]
-            moved = pin.log6(pin.SE3(cMc1[:3, :3], cMc1[:3, 3])).vector
-            wanted = pin.log6(pin.exp6(pin.Motion(step))).vector
             # The first iteration of a new command carries the joint servos' lag (a few ms):
             # on the paper's clock it is within the target, at 0.04 s it is not; report both.
             if k or dt >= 1.0:
-                for part, slot in ((slice(0, 3), "t"), (slice(3, 6), "r")):
-                    size = np.linalg.norm(wanted[part])
+                moved = poses.displacement_twist(obs0["camera_pose"], obs1["camera_pose"])
+                for i, part in enumerate((slice(0, 3), slice(3, 6))):
+                    size = np.linalg.norm(step[part])
                     if size > 0:
-                        err = float(np.linalg.norm(moved[part] - wanted[part]) / size)
-                        worst_t, worst_r = (max(worst_t, err), worst_r) if slot == "t" else (worst_t, max(worst_r, err))
+                        worst[i] = max(worst[i], np.linalg.norm(moved[part] - step[part]) / size)
             obs0 = obs1
-    return worst_t, worst_r
+    return float(worst[0]), float(worst[1])
 
 
 def _interleaved_step_ms(envs: list, dts: list, iterations: int, render: bool) -> list[float]:

@@ -66,8 +66,8 @@ class ArmPlant:
         return cmd.status
 
     def track(self, physics) -> Status:
-        """Re-map the twist of the current iteration at the current joint angles, before each
-        physics sub-step: a Cartesian velocity interface holds the camera twist, not the joint
+        """Re-map the twist of the current iteration at the current joint angles (the task calls
+        this every `remap_substeps` sub-steps): a Cartesian velocity interface holds the camera twist, not the joint
         velocities, constant over the control period (on the 1 s clock, joint velocities held
         for a whole iteration bend a 4 cm camera step by ~5 %)."""
         if self._held_twist is None:

@@ -48,3 +48,12 @@ def pose_error(aMb: np.ndarray, aMd: np.ndarray) -> tuple[float, float]:
     # log3 instead of arccos(trace): arccos loses half the digits near zero.
     angle = np.linalg.norm(pin.log3(aMb[:3, :3].T @ aMd[:3, :3]))
     return dp, float(np.rad2deg(angle))
+
+
+def displacement_twist(oMa: np.ndarray, oMb: np.ndarray) -> np.ndarray:
+    """The constant twist [vx vy vz wx wy wz] (m, rad, in frame a) that moves frame a onto
+    frame b in unit time: log6 of aMb. For a rotation under pi it is the inverse of exp6, so
+    a camera twist held for one iteration moved the camera as commanded iff this equals
+    twist * dt."""
+    aMb = inverse(oMa) @ oMb
+    return np.asarray(pin.log6(to_se3(aMb)).vector)

@@ -43,42 +43,53 @@ def failed_record(job: dict, what: str, exc: BaseException) -> dict:
     return base_record(job, status="error", converged=False, error=f"{what}: {type(exc).__name__}: {exc}")
 
 
+def run_summarized(cfg, source: str, should_stop=lambda: False):
+    """Build, run and summarise one episode of a validated config with no recording; the
+    renderer and physics are released whatever happens. Returns (EpisodeResult, summary)."""
+    from vsrl.build import build_episode
+    from vsrl.episode import run_episode
+    from vsrl.telemetry import summarize
+
+    ep = None
+    try:
+        ep = build_episode(cfg, source)
+        result = run_episode(ep, max_iterations=cfg.controller.max_iterations,
+                             should_stop=should_stop)
+        s = summarize(result.trajectory, task=cfg.task.name, controller=controller_name(cfg),
+                      seed=cfg.run.seed, status=result.status, converged=result.converged,
+                      desired_xyz_o=cfg.desired.position, desired_rpy_deg_o=cfg.desired.rpy_deg,
+                      wall_time_s=result.wall_time_s)
+        return result, s
+    finally:
+        free_episode(ep)
+
+
 def run_point(job: dict) -> dict:
     """job: id, labels, task (path as written), task_text, overrides (list of key=value).
     Returns a JSON-ready record (see `METRICS`) with status, converged and wall_time_s."""
     init_process()
     record = base_record(job, host=platform.node(), pid=os.getpid())
     t0 = time.perf_counter()
-    ep = None
     try:
-        from vsrl.build import build_episode
         from vsrl.config import load_text
-        from vsrl.episode import run_episode
-        from vsrl.telemetry import summarize, to_jsonable
+        from vsrl.telemetry import to_jsonable
 
         cfg = load_text(job["task_text"], job["task"],
                         list(job["overrides"]) + ['run.rerun="off"', "run.figures=false"])
         record.update(controller=controller_name(cfg), seed=cfg.run.seed)
-        ep = build_episode(cfg, job["task"])
-        result = run_episode(ep, max_iterations=cfg.controller.max_iterations)
-        s = summarize(result.trajectory, task=cfg.task.name, controller=record["controller"],
-                      seed=cfg.run.seed, status=result.status, converged=result.converged,
-                      desired_xyz_o=cfg.desired.position, desired_rpy_deg_o=cfg.desired.rpy_deg,
-                      wall_time_s=result.wall_time_s)
+        result, s = run_summarized(cfg, job["task"])
         record.update(status=result.status, converged=bool(result.converged), error="",
                       **{k: to_jsonable(s.get(k)) for k in METRICS})
     except Exception as exc:  # noqa: BLE001 - a failing point is recorded, the sweep goes on
         record.update(status="error", converged=False,
                       error=f"{type(exc).__name__}: {exc}",
                       traceback=traceback.format_exc(limit=5))
-    finally:
-        _free(ep)
     record["wall_time_s"] = time.perf_counter() - t0
     record["finished_at"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     return record
 
 
-def _free(ep) -> None:
+def free_episode(ep) -> None:
     """Release the renderer and physics now: a worker runs many episodes, and EGL contexts
     left to the garbage collector pile up (and complain at exit)."""
     if ep is None:
