@@ -83,11 +83,12 @@ class ServoPhysics(dm_mujoco.Physics):
             if self.substep_hook is None:
                 super().step(nstep)
                 return
-            for i in range(nstep):
-                # The task's before_step has just mapped the twist for the first sub-step.
-                if i and i % self.hook_every == 0:
+            # Chunks of `hook_every` sub-steps in one mj_step call each; the task's before_step
+            # has just mapped the twist for the first chunk.
+            for start in range(0, nstep, self.hook_every):
+                if start:
                     self.substep_hook(self)
-                super().step(1)
+                super().step(min(self.hook_every, nstep - start))
         except control.PhysicsError as err:
             self.physics_error = str(err)
 
