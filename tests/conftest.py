@@ -1,8 +1,5 @@
-"""Shared fixtures. Rendering is off-screen through EGL (Mesa on these machines)."""
-
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
+"""Shared fixtures. Rendering is off-screen through EGL (Mesa on these machines), chosen by
+vsrl.sim on import."""
 
 import numpy as np
 import pytest

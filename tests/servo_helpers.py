@@ -7,9 +7,13 @@ from vsrl.sim import poses
 
 
 def run_config(text: str = "", overrides=(), max_iterations=None):
-    cfg = load_text(text, "<test>", list(overrides) + ['run.rerun="off"'])
+    extra = [] if max_iterations is None else [f"controller.max_iterations={max_iterations}"]
+    cfg = load_text(text, "<test>", list(overrides) + extra + ['run.rerun="off"'])
     ep = build_episode(cfg)
-    result = run_episode(ep, max_iterations=max_iterations or cfg.controller.max_iterations)
+    try:
+        result = run_episode(ep.env, ep.controller, seed=cfg.run.seed)
+    finally:
+        ep.close()
     arrays = result.trajectory.arrays()
     final = poses.pose_from_xyz_rpy(arrays["camera_xyz_o"][-1], arrays["camera_rpy_deg_o"][-1])
     desired = poses.pose_from_xyz_rpy(cfg.desired.position, cfg.desired.rpy_deg)

@@ -45,14 +45,14 @@ def test_ibvs_error_decays_like_one_minus_lambda_per_iteration():
     for _ in range(301):
         out = ctl.compute(cam.observe())
         assert out.valid
-        norms.append(out.info["error_norm"])
+        norms.append(out.info.ibvs.error_norm)
         cam.apply(out.twist, 0.04)
     e = np.array(norms)
     k = np.arange(len(e))
     rel = np.abs(e - e[0] * (1 - lam) ** k) / (e[0] * (1 - lam) ** k)
     assert rel.max() < 0.02, rel.max()
     assert e[-1] / e[0] == pytest.approx((1 - lam) ** 300, rel=0.02)
-    assert out.info["rank"] == 6 and out.info["lambda"] == lam
+    assert out.info.ibvs.rank == 6 and out.info.ibvs.lam == lam
 
 
 def test_ibvs_desired_and_mean_modes_converge():
@@ -61,8 +61,8 @@ def test_ibvs_desired_and_mean_modes_converge():
         cam = Camera([0.02, 0.01, -0.05], [2.0, -1.0, 3.0])
         for _ in range(150):
             out = ctl.compute(cam.observe())
-            cam.apply(out.twist, 0.04)
-        assert out.info["error_norm"] < 0.05, mode
+            cam.apply(out.twist, ctl.config.dt)
+        assert out.info.ibvs.error_norm < 0.05, mode
 
 
 def test_ibvs_too_few_points_gives_zero_twist():
@@ -88,7 +88,7 @@ def test_ibvs_rank_deficient_gives_zero_twist():
     uv = np.array([[300.0, 200.0]] * 3)
     ctl = IBVS(IBVSConfig(), K, uv + 10.0, np.ones(3))
     out = ctl.compute(ServoObservation(uv, [True] * 3, np.ones(3)))
-    assert not out.valid and "rank" in out.reason and out.info["rank"] < 6
+    assert not out.valid and "rank" in out.reason and out.info.ibvs.rank < 6
     np.testing.assert_array_equal(out.twist, np.zeros(6))
 
 
@@ -98,7 +98,7 @@ def test_saturation_keeps_direction():
     obs = Camera([0.05, -0.05, -0.2], [5, -5, 10]).observe()
     raw = IBVS(IBVSConfig(lam=1.0, max_linear=1e9, max_angular=1e9), K, UV_DES, Z_DES).compute(obs).twist
     out = ctl.compute(obs)
-    assert out.info["saturation"] < 1.0
+    assert out.info.ibvs.saturation < 1.0
     assert np.linalg.norm(out.twist[:3]) <= 0.01 + 1e-12 and np.linalg.norm(out.twist[3:]) <= 0.02 + 1e-12
     cos = out.twist @ raw / (np.linalg.norm(out.twist) * np.linalg.norm(raw))
     assert cos == pytest.approx(1.0, abs=1e-12)
@@ -113,8 +113,8 @@ def test_translation_only_gives_zero_rotation_and_converges_on_a_translation():
     for _ in range(120):
         out = ctl.compute(cam.observe())
         np.testing.assert_array_equal(out.twist[3:], 0.0)
-        cam.apply(out.twist, 0.04)
-    assert out.info["error_norm"] < 0.01 and out.info["rank"] == 3
+        cam.apply(out.twist, ctl.config.dt)
+    assert out.info.ibvs.error_norm < 0.01 and out.info.ibvs.rank == 3
 
 
 def test_adaptive_gain_and_config_validation():
@@ -140,8 +140,8 @@ def test_ibvs_on_a_subset_uses_only_the_visible_points_rows(mode):
     out = IBVS(IBVSConfig(lam=0.008, dt=1.0, interaction=mode), K, UV_DES, Z_DES).compute(hidden)
     three = IBVS(IBVSConfig(lam=0.008, dt=1.0, interaction=mode), K, UV_DES[vis], Z_DES[vis])
     ref = three.compute(ServoObservation(obs.uv[vis], np.ones(3, bool), obs.depth[vis]))
-    assert out.valid and out.info["n_points"] == 3 and out.info["rank"] == 6
+    assert out.valid and out.info.ibvs.n_points == 3 and out.info.ibvs.rank == 6
     np.testing.assert_allclose(out.twist, ref.twist, rtol=1e-12, atol=1e-15)
-    assert out.info["error_norm"] == pytest.approx(np.linalg.norm(obs.uv[vis] - UV_DES[vis]))
+    assert out.info.ibvs.error_norm == pytest.approx(np.linalg.norm(obs.uv[vis] - UV_DES[vis]))
     full = IBVS(IBVSConfig(lam=0.008, dt=1.0, interaction=mode), K, UV_DES, Z_DES).compute(obs)
     assert not np.allclose(full.twist, out.twist)  # the hidden point did count when visible

@@ -7,8 +7,9 @@ import pytest
 
 from test_control_closed_loop import K, UV_DES, Z_DES, Camera
 from test_control_learning import make_agent, train_gridworld
-from vsrl.control import (IBVS, ActionSet, Area, Grid, HybridConfig, HybridController, IBVSConfig,
-                          NNQLearning, NNRLConfig, NNRLController, NNSarsa, ServoObservation)
+from vsrl.control import (IBVS, ActionSet, Area, ControlInfo, Grid, HybridConfig, HybridController,
+                          IBVSConfig, NNQLearning, NNRLConfig, NNRLController, NNSarsa,
+                          ServoObservation, error_norm)
 
 DT = 1.0  # the paper's clock: one control iteration = 1 s
 ACTIONS = ActionSet("angular", math.radians(1.0))  # 1 deg/s: 1 deg per iteration
@@ -20,7 +21,11 @@ TWO_VISIBLE = ([0.015, -0.066, 0.675], [-2.8, -13.2, 4.0])   # points 2 and 3 ou
 
 
 # -- hybrid ----------------------------------------------------------------------------------
-INFO_KEYS = {"controller", "delta", "step", "state", "action", "reward", "q_values", "error_norm", "done"}
+def judged(obs, tolerance_px=5.0):
+    """The observation with the environment's verdict set, as vsrl.env.ServoEnv would: every
+    point visible and the error norm under the tolerance."""
+    done = bool(obs.visible.all()) and error_norm(obs.uv, UV_DES) < tolerance_px
+    return ServoObservation(obs.uv, obs.visible, obs.depth, converged=done)
 
 
 def make_hybrid(agent_cls, seed, pretrain_episodes=10, config=HybridConfig(tolerance_px=5.0)):
@@ -53,8 +58,8 @@ def test_step2_with_a_point_out_of_view_servos_on_the_visible_points():
     for _ in range(3):  # the first call switches to step 2; every call must move the camera
         out = hybrid.compute(obs)
         assert np.linalg.norm(out.twist) > 0.0, out.reason
-        assert out.valid and out.info["step"] == 2 and out.info["controller"] == "ibvs"
-        assert out.info["ibvs"]["n_points"] == 3 and out.info["ibvs"]["rank"] == 6
+        assert out.valid and out.info.step == 2 and out.info.controller == "ibvs"
+        assert out.info.ibvs.n_points == 3 and out.info.ibvs.rank == 6
         e0 = visible_error(obs, seen)
         cam.apply(out.twist, DT)
         obs = cam.observe()
@@ -71,8 +76,8 @@ def test_step2_with_two_points_out_of_view_backs_off_along_the_tracked_ray():
     assert hybrid.area2.contains(hybrid.nnrl.tracked_cell(obs))
     out = hybrid.compute(obs)
     assert np.linalg.norm(out.twist) > 0.0, out.reason
-    assert out.info["step"] == 2 and out.info["controller"] == "recovery"
-    assert out.valid and out.info["delta"] == 0 and out.info["action"] == -1
+    assert out.info.step == 2 and out.info.controller == "recovery"
+    assert out.valid and out.info.delta == 0 and out.info.action == -1
     # a pure translation of recovery_step_m per iteration, away from point 0 along its ray
     ray = np.array([(obs.uv[0, 0] - K.u0) / K.fu, (obs.uv[0, 1] - K.v0) / K.fv, 1.0])
     np.testing.assert_array_equal(out.twist[3:], 0.0)
@@ -92,14 +97,14 @@ def test_lost_point_rules_require_all_visible_and_tolerance():
     strict, _ = make_hybrid(NNQLearning, seed=0, pretrain_episodes=0,
                             config=HybridConfig(tolerance_px=5.0, require_all_visible=True))
     out = strict.compute(cam.observe())
-    assert out.info["controller"] == "recovery" and out.info["recovery"]["n_usable"] == 3
+    assert out.info.controller == "recovery" and out.info.recovery.n_usable == 3
     assert "not usable" in out.reason and np.linalg.norm(out.twist) > 0.0
 
     hybrid, _ = make_hybrid(NNQLearning, seed=0, pretrain_episodes=0)
     vis = np.array([True, True, False, True])
     uv = np.where(vis[:, None], UV_DES + 1.0, np.nan)  # 1.7 px over three points: within 5 px
     out = hybrid.compute(ServoObservation(uv, vis, np.where(vis, Z_DES, np.nan)))
-    assert out.info["controller"] == "recovery" and "within tolerance" in out.reason
+    assert out.info.controller == "recovery" and "within tolerance" in out.reason
     np.testing.assert_allclose(out.twist[:3] @ [0, 0, 1], -0.01 / np.linalg.norm(
         [(uv[0, 0] - K.u0) / K.fu, (uv[0, 1] - K.v0) / K.fv, 1.0]))
     with pytest.raises(ValueError, match="recovery_step_m"):
@@ -121,13 +126,13 @@ def test_closed_loop_recovers_lost_points_from_inside_area2(pose, require_all_vi
     n, back, norms, ctrl = 200, None, [], []
     for k in range(n):
         out = hybrid.compute(obs)
-        ctrl.append(out.info["controller"])
-        assert out.info["step"] == 2 and np.linalg.norm(out.twist) > 0.0, (k, out.reason)
+        ctrl.append(out.info.controller)
+        assert out.info.step == 2 and np.linalg.norm(out.twist) > 0.0, (k, out.reason)
         if back is None and obs.visible.all():
             back = k
         if back is not None:
             assert obs.visible.all(), f"point lost again at iteration {k}"
-            norms.append(out.info["error_norm"])
+            norms.append(error_norm(obs.uv, UV_DES))
         cam.apply(out.twist, DT)
         obs = cam.observe()
     counts = {c: ctrl.count(c) for c in sorted(set(ctrl))}
@@ -149,31 +154,32 @@ def test_hybrid_centres_with_nnrl_then_converges(agent_cls):
     assert area1.distance(hybrid.nnrl.tracked_cell(obs)) >= 3
     log = []
     for it in range(4000):
+        obs = judged(obs)
         out = hybrid.compute(obs)
-        assert INFO_KEYS <= out.info.keys()
-        assert out.info["q_values"].shape == (4,)
-        log.append(out.info)
-        if out.info["done"]:
+        assert isinstance(out.info, ControlInfo)
+        assert out.info.q_values.shape == (4,)
+        log.append((out.info, obs.converged, error_norm(obs.uv, UV_DES)))
+        if obs.converged:
             break
-        if out.info["controller"] == "nnrl":
+        if out.info.controller == "nnrl":
             # all points stay visible here, so NN-RL always holds an action (it is never asked
             # for an area the feature is already in: that is IBVS's or the recovery's case)
-            assert out.valid and out.info["delta"] == 1 and out.info["action"] >= 0
+            assert out.valid and out.info.delta == 1 and out.info.action >= 0
             # switched, not blended: exactly the held action's single angular component
-            np.testing.assert_array_equal(out.twist, ACTIONS.twist(out.info["action"]))
+            np.testing.assert_array_equal(out.twist, ACTIONS.twist(out.info.action))
         else:
-            assert out.info["controller"] == "ibvs", out.info["controller"]
-            assert out.valid and out.info["action"] == -1 and out.info["delta"] == 0
+            assert out.info.controller == "ibvs", out.info.controller
+            assert out.valid and out.info.action == -1 and out.info.delta == 0
         cam.apply(out.twist, DT)
         obs = cam.observe()
-    steps = [i["step"] for i in log]
-    ctrl = [i["controller"] for i in log]
-    assert log[-1]["done"] and log[-1]["error_norm"] < 5.0
+    steps = [i.step for i, _, _ in log]
+    ctrl = [i.controller for i, _, _ in log]
+    assert log[-1][1] and log[-1][2] < 5.0 and log[-1][0].controller == "none"
     assert steps[0] == 1 and ctrl[0] == "nnrl"
     first2 = steps.index(2)
     assert all(c == "nnrl" for c in ctrl[:first2])
     assert "ibvs" in ctrl[first2:]
-    rewards = [i["reward"] for i in log if not math.isnan(i["reward"])]
+    rewards = [i.reward for i, _, _ in log if not math.isnan(i.reward)]
     assert rewards and set(rewards) <= {100.0, 30.0, -30.0, 0.0}
     print(f"\n{agent_cls.__name__}: step 1 took {first2} iterations, done after {len(log)}, "
           f"NN-RL in step 2: {sum(c == 'nnrl' for c in ctrl[first2:])}")

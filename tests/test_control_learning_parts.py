@@ -180,7 +180,7 @@ def action_sequence(seed, kind=NNQLearning, n=300):
     seq = []
     for _ in range(n):
         out = ctl.compute(ServoObservation(p[None], [True], [1.0]))
-        seq.append(out.info["action"])
+        seq.append(out.info.action)
         p = move(p, out.twist)  # production speed: 1 deg (about 10 px) per iteration
     return seq
 
@@ -210,23 +210,23 @@ def obs_at(*uv):
 def test_action_is_held_until_the_cell_changes():
     ctl = nnrl(NNRLConfig(hold="cell_change", max_hold=100))
     out = ctl.compute(obs_at(105.0, 105.0))             # cell (5, 5)
-    a = out.info["action"]
+    a = out.info.action
     for u in (106.0, 110.0, 119.0):                      # same cell: same action, no sample
         out = ctl.compute(obs_at(u, 105.0))
-        assert out.info["action"] == a and math.isnan(out.info["reward"])
+        assert out.info.action == a and math.isnan(out.info.reward)
     out = ctl.compute(obs_at(121.0, 105.0))              # cell (6, 5): closer to the area
-    assert out.info["reward"] == 30.0 and out.info["db_event"] == ("added", 0)
+    assert out.info.reward == 30.0 and out.info.nnrl.db_event == ("added", 0)
     s = ctl.agent.database[0]
-    assert (s.s, s.a, s.s_next, s.a_next) == ((5, 5), a, (6, 5), out.info["action"])
+    assert (s.s, s.a, s.s_next, s.a_next) == ((5, 5), a, (6, 5), out.info.action)
 
 
 def test_max_hold_and_fixed_hold_end_an_action():
     ctl = nnrl(NNRLConfig(hold="cell_change", max_hold=4))
-    rewards = [ctl.compute(obs_at(105.0, 105.0)).info["reward"] for _ in range(6)]
+    rewards = [ctl.compute(obs_at(105.0, 105.0)).info.reward for _ in range(6)]
     assert [not math.isnan(r) for r in rewards] == [False, False, False, False, True, False]
     assert rewards[4] == 0.0
     ctl = nnrl(NNRLConfig(hold="fixed", hold_iterations=2))
-    events = [ctl.compute(obs_at(105.0 + 30 * k, 105.0)).info["db_event"] for k in range(5)]
+    events = [ctl.compute(obs_at(105.0 + 30 * k, 105.0)).info.nnrl.db_event for k in range(5)]
     assert [e is not None for e in events] == [False, False, True, False, True]
 
 
@@ -246,6 +246,6 @@ def test_inside_the_area_gives_zero_twist_and_a_terminal_sample():
     ctl = nnrl(NNRLConfig())
     ctl.compute(obs_at(290.0, 250.0))                  # cell (14, 12), next to area cols 15..17
     out = ctl.compute(obs_at(305.0, 250.0))            # cell (15, 12): inside
-    assert out.info["reward"] == 100.0 and out.reason == "in area"
+    assert out.info.reward == 100.0 and out.reason == "in area"
     np.testing.assert_array_equal(out.twist, np.zeros(6))
     assert ctl.agent.database[0].terminal and ctl.agent.database[0].a_next == -1

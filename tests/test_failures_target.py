@@ -112,7 +112,7 @@ def test_partial_visibility_reaches_ibvs_only_with_three_points():
         visible[list(hidden)] = False
         uv = np.where(visible[:, None], near, np.nan)
         out = hybrid.compute(ServoObservation(uv=uv, visible=visible, depth=ep.Z_desired.copy()))
-        assert out.info["controller"] == controller, hidden
+        assert out.info.controller == controller, hidden
         assert out.valid and np.linalg.norm(out.twist) > 0, hidden
     assert [int(v.sum()) for v in fed] == [4, 3]
     # IBVS alone refuses fewer points than it needs instead of inverting a rank-deficient matrix.

@@ -1,8 +1,6 @@
 """The dm_control task, in the style of dm_control's suite tests: specs, finiteness, same-seed
 determinism, warning-free stepping of every scene, status reporting, start poses."""
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
@@ -14,7 +12,6 @@ from vsrl.sim.task import SceneConfig, make_environment
 
 TABLE1_START = ((0.688, -0.7, -0.5), (5.0, -5.0, 5.0))
 TABLE2_START = ((0.6, -0.41, -0.5), (5.0, 40.0, -5.0))
-VIEWS_DIR = Path(__file__).resolve().parents[1] / "logs" / "views"
 
 
 def env_for(plant="arm", target="points", start=TABLE1_START, **kw):
@@ -169,15 +166,14 @@ def count_dark_discs(image):
     return count
 
 
-def test_wrist_views_at_the_table_poses():
-    """Writes logs/views/*.png; Table 1's start sees all four points, Table 2's fewer than 3."""
-    VIEWS_DIR.mkdir(parents=True, exist_ok=True)
+def test_wrist_views_at_the_table_poses(tmp_path):
+    """Writes the views as <tmp_path>/*.png; Table 1's start sees all four points, Table 2's fewer than 3."""
     counts = {}
     for name, start in [("table1_initial", TABLE1_START), ("table2_initial", TABLE2_START),
                         ("desired", ((0.8, -0.6, 0.0), (0.0, 0.0, 0.0)))]:
         env = env_for(start=start)
         image = env.reset().observation["image"]
-        cv2.imwrite(str(VIEWS_DIR / f"{name}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(tmp_path / f"{name}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
         counts[name] = count_dark_discs(image)
     assert counts["table1_initial"] == 4
     assert counts["desired"] == 4

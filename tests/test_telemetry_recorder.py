@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
 from test_telemetry_helpers import (AREAS, DESIRED_UV, FU, FV, H, U0, V0, W, feature_uv, link_positions,
                                     synthetic_image, wMc)
-from vsrl.telemetry import MODES, Recorder, RerunRecorder, make_recorder
+from vsrl.telemetry import MODES, Recorder, RerunRecorder, blueprint, make_recorder
 from vsrl.telemetry.rrd_reader import count_rows, entity_components, read_scalars
 
 
 def _setup(rec: Recorder) -> None:
     rec.log_setup(image_size=(W, H), fu=FU, fv=FV, u0=U0, v0=V0, grid_cell_px=20, areas_px=AREAS,
-                  desired_uv=DESIRED_UV, target_points_w=np.random.default_rng(0).random((4, 3)),
-                  static_strips_w={"table": [np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0.0]])]})
+                  desired_uv=DESIRED_UV, target_points_w=np.random.default_rng(0).random((4, 3)))
 
 
 def _episode(rec: Recorder, n: int, images=None) -> None:
@@ -48,9 +45,12 @@ def test_saved_recording_reads_back(tmp_path):
     assert "Points2D:positions" in found["world/camera/image/features"]
     assert "LineStrips3D:strips" in found["world/arm"]
     for static in ("world/camera/image/grid", "world/camera/image/areas", "world/camera/image/desired",
-                   "world/target", "world/static/table"):
+                   "world/target"):
         assert static in found, static
     assert count_rows(path, "world/camera/image", "EncodedImage:blob") == n
+    # Every entity logged is one of the paths the blueprint module defines (rerun adds __properties).
+    defined = {v for k, v in vars(blueprint).items() if k.isupper() and isinstance(v, str)}
+    assert set(found) - {"__properties"} <= defined, set(found) - defined
 
     its, err = read_scalars(path, "metrics/error_norm")
     np.testing.assert_array_equal(its, np.arange(1, n + 1))
@@ -65,20 +65,18 @@ def test_saved_recording_reads_back(tmp_path):
     np.testing.assert_allclose(t_ns * 1e-9, 0.04 * np.arange(n), atol=1e-6)
 
 
-def test_recording_size_and_cost_per_1000_frames(tmp_path):
+def test_recording_size_per_1000_frames(tmp_path):
+    """Size only; the time per log_iteration is a figure of `python -m vsrl.bench micro`."""
     n = 100
     images = [synthetic_image(feature_uv(k, n), k) for k in range(n)]
     path = tmp_path / "size.rrd"
     rec = RerunRecorder("save", path, jpeg_quality=75)
     _setup(rec)
-    start = time.perf_counter()
     _episode(rec, n, images)
-    per_frame_ms = (time.perf_counter() - start) / n * 1e3
     rec.close()
-    assert rec.complete
+    assert rec.complete and rec.frames == n
     mb_per_1000 = path.stat().st_size / n * 1000 / 1e6
-    print(f"\nrerun recording: {mb_per_1000:.2f} MB per 1000 frames of 640x480 JPEG q75, "
-          f"{per_frame_ms:.2f} ms per log_iteration")
+    print(f"\nrerun recording: {mb_per_1000:.2f} MB per 1000 frames of 640x480 JPEG q75")
     assert mb_per_1000 < 20.0
 
 

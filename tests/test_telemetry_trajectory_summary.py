@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -78,14 +77,22 @@ def test_append_rejects_wrong_shapes(field, bad):
     assert len(traj) == 0
 
 
-def test_append_is_cheap():
+def test_many_appends_keep_every_row():
+    """2000 rows: the buffers double three times past their initial 256 rows and keep every row,
+    copied from the caller's arrays. The time per append is a figure of `python -m vsrl.bench micro`."""
     traj = Trajectory(4, 6)
     rows = [_row(k) for k in range(2000)]
-    start = time.perf_counter()
     for r in rows:
         traj.append(**r)
-    per_append = (time.perf_counter() - start) / len(rows)
-    assert per_append < 200e-6, f"{per_append * 1e6:.1f} us per append"
+    rows[300]["uv"][:] = -1.0  # the caller reuses its buffers: stored rows must not change
+    a = traj.arrays()
+    assert len(traj) == 2000
+    np.testing.assert_array_equal(a["iteration"], np.arange(1, 2001))
+    for k in (0, 255, 256, 1999):
+        np.testing.assert_array_equal(a["q"][k], rows[k]["q"])
+        np.testing.assert_array_equal(a["uv"][k], rows[k]["uv"])
+        assert a["controller"][k] == rows[k]["controller"]
+    np.testing.assert_array_equal(a["uv"][300], _row(300)["uv"])
 
 
 def test_rotation_helpers():

@@ -1,7 +1,5 @@
 """Blob detection on synthetic anti-aliased images, and identity tracking."""
 
-import time
-
 import cv2
 import numpy as np
 import pytest
@@ -112,19 +110,16 @@ def test_bad_images():
         detect_blobs(np.zeros((10, 10, 2), np.uint8))
 
 
-def test_detect_blobs_timing_640x480():
+def test_four_blobs_640x480_rgb_repeatably():
+    """The scene of the paper's target; its detection time is a figure of `python -m vsrl.bench micro`."""
     rng = np.random.default_rng(9)
     centres, radii = grid_scene(rng, cols=2, rows=2, rmin=8, rmax=15)
     img = render_discs(640, 480, centres, radii, rgb=True)
-    detect_blobs(img)
-    times = []
-    for _ in range(200):
-        t = time.perf_counter()
-        detect_blobs(img)
-        times.append(time.perf_counter() - t)
-    median_ms = 1e3 * float(np.median(times))
-    print(f"detect_blobs 640x480 RGB, 4 blobs: median {median_ms:.3f} ms")
-    assert median_ms < 3.0  # ~0.5-0.8 ms measured; loose for a loaded CI machine
+    found, areas = detect_blobs(img)
+    assert len(found) == 4 and match_errors(found, centres).max() < 0.05
+    again, areas_again = detect_blobs(img)  # no state between calls
+    np.testing.assert_array_equal(again, found)
+    np.testing.assert_array_equal(areas_again, areas)
 
 
 # ---------------------------------------------------------------- tracker

@@ -30,12 +30,6 @@ class CheckpointError(Exception):
     """A checkpoint cannot be read or does not fit this run; the message names the file."""
 
 
-def learning_agent(controller) -> NNAgent | None:
-    """The NN-RL agent inside a controller (the hybrid's), or None for IBVS alone."""
-    agent = getattr(getattr(controller, "nnrl", None), "agent", None)
-    return agent if isinstance(agent, NNAgent) else None
-
-
 def save(path: str | Path, agent: NNAgent, meta: dict | None = None) -> Path:
     """Write ``agent``'s network, optimiser state and database to ``path`` atomically.
 

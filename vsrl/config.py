@@ -7,11 +7,25 @@ quantities in pixels. Only `run.py` reads files; this module parses text and dic
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+import math
 import tomllib
 from typing import Annotated, Any, Literal
 
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from vsrl import controllers
+from vsrl.control._checks import SettingError
+from vsrl.control.actions import ActionSet
+from vsrl.control.agents import AgentConfig
+from vsrl.control.database import SampleDatabase
+from vsrl.control.hybrid import HybridConfig
+from vsrl.control.ibvs import AdaptiveGain, IBVSConfig
+from vsrl.control.nnrl import NNRLConfig
+from vsrl.control.qnet import QNetConfig
+from vsrl.control.rehearsal import RehearsalConfig
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -22,6 +36,17 @@ Vec3 = tuple[Finite, Finite, Finite]
 
 
 MISSING = object()
+
+
+def _default(cls, name: str):
+    """The default of a settings dataclass field: each controller setting has its default
+    (and its range check) in the dataclass that uses it, and the schema takes it from there."""
+    return {f.name: f for f in dataclasses.fields(cls)}[name].default
+
+
+def _deg(rad) -> float:
+    """A default in rad as the schema's degrees (rounded: 30.0, not 29.999999999999996)."""
+    return round(math.degrees(rad[0] if isinstance(rad, tuple) else rad), 9)
 
 
 class ConfigError(ValueError):
@@ -102,66 +127,111 @@ class DisturbancesSection(Section):
 
 
 class AdaptiveGainSection(Section):
-    lam_0: Positive
-    lam_inf: Positive
-    slope: Positive
+    lam_0: float  # gain at zero error, > lam_inf (checked by AdaptiveGain)
+    lam_inf: float
+    slope: float
+
+    def build(self) -> AdaptiveGain:
+        return AdaptiveGain(self.lam_0, self.lam_inf, self.slope)
 
 
 class IBVSSection(Section):
-    lam: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 0.008  # per iteration
-    interaction: Literal["current", "desired", "mean"] = "current"
-    max_linear: Positive = 0.25  # m/s
-    max_angular_deg: Positive = 30.0  # deg/s
-    translation_only: bool = False
+    lam: float = _default(IBVSConfig, "lam")  # per iteration, in (0, 1]
+    interaction: str = _default(IBVSConfig, "interaction")  # current | desired | mean
+    max_linear: float = _default(IBVSConfig, "max_linear")  # m/s
+    max_angular_deg: float = _deg(_default(IBVSConfig, "max_angular"))  # deg/s
+    translation_only: bool = _default(IBVSConfig, "translation_only")
     adaptive: AdaptiveGainSection | None = None
+
+    def build(self, dt: float) -> IBVSConfig:
+        """The IBVS settings for a control period ``dt`` [s]."""
+        return IBVSConfig(lam=self.lam, dt=dt, interaction=self.interaction,
+                          max_linear=self.max_linear, max_angular=math.radians(self.max_angular_deg),
+                          adaptive=None if self.adaptive is None else self.adaptive.build(),
+                          translation_only=self.translation_only)
+
+
+_DB = inspect.signature(SampleDatabase).parameters
 
 
 class DatabaseSection(Section):
-    capacity: PositiveInt = 550  # Tables 1-2
-    threshold: NonNegative = 0.02  # resemblance threshold of Eq 17
-    weights: tuple[NonNegative, NonNegative, NonNegative] = (1.0, 1.0, 1.0)  # w_e1..w_e3
+    capacity: int = _DB["capacity"].default  # Tables 1-2: 550
+    threshold: float = _DB["threshold"].default  # resemblance threshold of Eq 17
+    weights: tuple[float, float, float] = tuple(_DB[k].default for k in ("w_e1", "w_e2", "w_e3"))
+
+    def build(self) -> dict:
+        """Keyword arguments of SampleDatabase (grid shape and action count come from the task)."""
+        return {"capacity": self.capacity, "threshold": self.threshold,
+                "w_e1": self.weights[0], "w_e2": self.weights[1], "w_e3": self.weights[2]}
 
 
 class NetworkSection(Section):
-    hidden: PositiveInt = 15
-    optimizer: Literal["adam", "sgd"] = "adam"
-    lr: Positive = 0.01
-    epochs: PositiveInt = 5  # backprop passes over the whole database per iteration
+    hidden: int = _default(QNetConfig, "hidden")
+    optimizer: str = _default(QNetConfig, "optimizer")  # adam | sgd
+    lr: float = _default(QNetConfig, "lr")
+    epochs: int = _default(QNetConfig, "epochs")  # backprop passes over the database per iteration
+
+    def build(self) -> QNetConfig:
+        return QNetConfig(hidden=self.hidden, optimizer=self.optimizer, lr=self.lr, epochs=self.epochs)
 
 
 class RLSection(Section):
     algorithm: Literal["q_learning", "sarsa"] = "q_learning"
-    actions: Literal["angular", "linear"] = "angular"
+    actions: str = _default(ActionSet, "kind")  # angular | linear
     # deg/s for angular actions (paper: 1), m/s for linear ones (paper: 0.01); one per axis.
-    magnitude: tuple[Positive, Positive] = (1.0, 1.0)
+    magnitude: tuple[float, float] = (_deg(_default(ActionSet, "magnitude")),) * 2
     cell_px: PositiveInt = 20
-    tracked_index: Annotated[int, Field(ge=0)] = 0
+    tracked_index: int = _default(NNRLConfig, "tracked_index")
     area1_cells: tuple[PositiveInt, PositiveInt] = (9, 7)
     area2_cells: tuple[PositiveInt, PositiveInt] = (5, 5)
-    alpha: Unit = 0.5
-    gamma: Unit = 0.7
-    epsilon: Unit = 0.1
-    hold: Literal["cell_change", "fixed"] = "cell_change"
-    hold_iterations: PositiveInt = 50
-    # Longest hold of one NN-RL action [iterations]: 5 deg (or 5 cm) on the paper's clock,
-    # where a cell crossing takes ~2. Never reached in tasks 6_2_*, 6_3_hybrid, 7_2 (seeds
-    # 0-2: the same runs with 5 and 100); it bounds an action that cannot change the cell.
-    max_hold: PositiveInt = 5
+    alpha: float = _default(AgentConfig, "alpha")
+    gamma: float = _default(AgentConfig, "gamma")
+    epsilon: float = _default(AgentConfig, "epsilon")
+    hold: str = _default(NNRLConfig, "hold")  # cell_change | fixed
+    hold_iterations: int = _default(NNRLConfig, "hold_iterations")
+    # Longest hold of one NN-RL action [iterations] (vsrl.control.nnrl): 5 deg (or 5 cm) on
+    # the paper's clock, where a cell crossing takes ~2.
+    max_hold: int = _default(NNRLConfig, "max_hold")
     # Warm start on the grid world before the servo (vsrl.control.rehearsal); 0 = from scratch.
-    rehearsal_episodes: Annotated[int, Field(ge=0)] = 20
-    rehearsal_max_steps: PositiveInt = 60
+    rehearsal_episodes: int = _default(RehearsalConfig, "episodes")
+    rehearsal_max_steps: int = _default(RehearsalConfig, "max_steps")
     # Train on a worker thread while the environment steps and renders; same run, less wall
     # time (vsrl.control.agents.NNAgent.train_in_background).
-    background_training: bool = True
+    background_training: bool = _default(NNRLConfig, "background_training")
     database: DatabaseSection = DatabaseSection()
     network: NetworkSection = NetworkSection()
 
+    def action_set(self) -> dict:
+        """Keyword arguments of ActionSet, magnitudes in rad/s or m/s."""
+        mags = self.magnitude
+        if self.actions == "angular":
+            mags = tuple(math.radians(m) for m in mags)
+        return {"kind": self.actions, "magnitude": mags}
+
+    def agent_config(self) -> AgentConfig:
+        return AgentConfig(alpha=self.alpha, gamma=self.gamma, epsilon=self.epsilon)
+
+    def nnrl_config(self) -> NNRLConfig:
+        return NNRLConfig(hold=self.hold, hold_iterations=self.hold_iterations, max_hold=self.max_hold,
+                          tracked_index=self.tracked_index, background_training=self.background_training)
+
+    def rehearsal_config(self, rehearse: bool = True, depth_m: float | None = None) -> RehearsalConfig:
+        """The warm start (no episodes unless ``rehearse``), linear actions predicted at
+        ``depth_m`` [m] (the desired depth; RehearsalConfig's default if None)."""
+        extra = {} if depth_m is None else {"depth_m": depth_m}
+        return RehearsalConfig(episodes=self.rehearsal_episodes if rehearse else 0,
+                               max_steps=self.rehearsal_max_steps, **extra)
+
 
 class ControllerSection(Section):
-    kind: Literal["hybrid", "ibvs"] = "hybrid"
-    tolerance_px: Positive = 1.0  # stop when the error norm is under this
+    # One of vsrl.controllers.KINDS (checked below, so a registered kind is a valid one).
+    kind: str = "hybrid"
+    tolerance_px: float = _default(HybridConfig, "tolerance_px")  # stop when the error norm is under this
     max_iterations: PositiveInt = 2000
     lost_target_iterations: PositiveInt = 50  # iterations with no feature before target_lost
+
+    def hybrid_config(self) -> HybridConfig:
+        return HybridConfig(tolerance_px=self.tolerance_px)
 
 
 class RunSection(Section):
@@ -221,13 +291,46 @@ def _lookup(raw: dict, loc: tuple) -> Any:
     return node
 
 
+#: The controller settings the schema builds, checked by building them: (config key prefix,
+#: builder, dataclass field -> config key where the names differ). The dataclasses hold each
+#: setting's range check (and cross-field checks such as adaptive lam_0 > lam_inf) once.
+_BUILDS = (
+    ("ibvs", lambda c: c.ibvs.build(c.scene.control_dt), {"max_angular": "max_angular_deg"}),
+    ("rl.network", lambda c: c.rl.network.build(), {}),
+    ("rl.database", lambda c: SampleDatabase(**c.rl.database.build()),
+     {"capacity": "capacity", "w_e1": "weights", "w_e2": "weights", "w_e3": "weights"}),
+    ("rl", lambda c: c.rl.agent_config(), {}),
+    ("rl", lambda c: c.rl.nnrl_config(), {}),
+    ("rl", lambda c: ActionSet(**c.rl.action_set()),
+     {"kind": "actions", "magnitude[0]": "magnitude", "magnitude[1]": "magnitude"}),
+    ("rl", lambda c: c.rl.rehearsal_config(),
+     {"episodes": "rehearsal_episodes", "max_steps": "rehearsal_max_steps"}),
+    ("controller", lambda c: c.controller.hybrid_config(), {}),
+)
+
+
+def _check_settings(cfg: TaskConfig, raw: dict, source: str) -> None:
+    if cfg.controller.kind not in controllers.KINDS:
+        raise ConfigError(f"unknown controller kind; known: {', '.join(controllers.names())}",
+                          source, "controller.kind", cfg.controller.kind)
+    for prefix, build, keys in _BUILDS:
+        try:
+            build(cfg)
+        except SettingError as err:
+            key = f"{prefix}.{keys.get(err.name, err.name)}"
+            value = _lookup(raw, tuple(key.split(".")))
+            if value is None:  # a default: report it as the schema holds it
+                value = _lookup(cfg.model_dump(), tuple(key.split(".")))
+            raise ConfigError(err.requirement, source, key, value) from None
+
+
 def validate(raw: dict, source: str = "<config>") -> TaskConfig:
     """Validate a raw dict (parsed TOML) into a TaskConfig; raise ConfigError on the first
     problem, naming its key path and value."""
     try:
         # TOML arrays arrive as lists; strict mode only takes tuples for fixed-size vectors.
         merged = _merge(DEFAULTS, raw)  # a partial section keeps the defaults of the rest
-        return TaskConfig.model_validate(_lists_to_tuples(merged))
+        cfg = TaskConfig.model_validate(_lists_to_tuples(merged))
     except ValidationError as exc:
         err = exc.errors()[0]
         key = _location(err)
@@ -249,6 +352,8 @@ def validate(raw: dict, source: str = "<config>") -> TaskConfig:
         if not key:  # cross-field checks carry their key in the message
             raise ConfigError(msg.removeprefix("Value error, "), source) from None
         raise ConfigError(msg, source, key, value) from None
+    _check_settings(cfg, raw, source)
+    return cfg
 
 
 def parse_toml(text: str, source: str = "<config>") -> dict:

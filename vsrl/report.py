@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import os
 
-# Before anything renders, and so the header states what the episodes ran with (the
-# spawned workers inherit this environment).
-os.environ.setdefault("MUJOCO_GL", "egl")
+# vsrl.sim chooses the renderer (MUJOCO_GL) in one place; imported first so the header states
+# what the episodes ran with (the spawned workers inherit this environment).
+import vsrl.sim  # noqa: E402, F401, I001
 
 import argparse  # noqa: E402
 import datetime as _dt  # noqa: E402

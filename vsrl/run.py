@@ -22,8 +22,6 @@ import sys
 import traceback
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 EXIT_CONVERGED, EXIT_UNEXPECTED, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -115,15 +113,11 @@ def main(argv=None) -> int:
 
 def run(cfg, args, out: Path, resume: dict | None = None) -> int:
     import torch
-    from tqdm import tqdm
 
-    from vsrl import checkpoint
     from vsrl.build import build_episode
     from vsrl.config import ConfigError, to_toml
-    from vsrl.episode import run_episode
     from vsrl.sim.assets import AssetError
     from vsrl.sim.plants import PlantError
-    from vsrl.telemetry import format_summary_table, make_recorder, summarize, write_summary_json
 
     # torch's worker threads fight llvmpipe's render threads (DESIGN.md): one is plenty here.
     torch.set_num_threads(1)
@@ -131,9 +125,25 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
     try:
         # A resumed run starts from the checkpoint's network: no rehearsal warm start.
         ep = build_episode(cfg, str(args.task), rehearse=resume is None)
-    except (ConfigError, AssetError, PlantError, ValueError) as err:
+    except (ConfigError, AssetError, PlantError) as err:
+        # Bad input only: anything else is a bug, reported with its traceback (exit 1).
         raise BadInput(str(err)) from None
-    agent = checkpoint.learning_agent(ep.controller)
+    try:
+        return _servo(cfg, args, out, resume, ep)
+    finally:
+        ep.close()
+
+
+def _servo(cfg, args, out: Path, resume: dict | None, ep) -> int:
+    """Run the built episode with the recorder and progress bar; write every output."""
+    from tqdm import tqdm
+
+    from vsrl import checkpoint, controllers
+    from vsrl.episode import run_episode
+    from vsrl.telemetry import format_summary_table, make_recorder, summarize, write_summary_json
+
+    env = ep.env
+    agent = ep.controller.learner
     resumed = {}
     if resume is not None:
         if agent is None:
@@ -150,11 +160,7 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
     recorder = make_recorder(rec_mode, out / "recording.rrd" if rec_mode == "save" else None,
                              **({} if rec_mode == "off" else {"jpeg_quality": cfg.run.jpeg_quality,
                                                               "image_every": cfg.run.image_every}))
-    intr = ep.features.intrinsics
-    areas = [("area 1", ep.area1.pixel_rect(ep.grid)), ("area 2", ep.area2.pixel_rect(ep.grid))]
-    recorder.log_setup(image_size=(cfg.scene.width, cfg.scene.height), fu=intr.fu, fv=intr.fv,
-                       u0=intr.u0, v0=intr.v0, grid_cell_px=cfg.rl.cell_px, areas_px=areas,
-                       desired_uv=ep.uv_desired, target_points_w=ep.env.physics.target_points_w())
+    recorder.log_setup(**env.recorder_setup())
 
     interrupted = {"flag": False}
 
@@ -170,12 +176,12 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
     def progress(k, enorm, info):
         bar.update(1)
         if k % 10 == 1:
-            bar.set_postfix(err=f"{enorm:.1f}px", step=info["step"], ctrl=info["controller"])
+            bar.set_postfix(err=f"{enorm:.1f}px", step=info.step, ctrl=info.controller)
 
     try:
         # With recording off, pass no recorder: the loop then skips the per-iteration arm
         # kinematics and pose products that only the recorder consumes.
-        result = run_episode(ep, max_iterations=cfg.controller.max_iterations,
+        result = run_episode(env, ep.controller, seed=cfg.run.seed,
                              recorder=None if rec_mode == "off" else recorder,
                              progress=progress, should_stop=lambda: interrupted["flag"])
     finally:
@@ -195,29 +201,23 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
         except OSError as err:  # the summary still gets written and says so
             ckpt = {"checkpoint": None, "checkpoint_error": str(err)}
     summary = summarize(
-        traj, task=cfg.task.name, controller=_controller_name(cfg), seed=cfg.run.seed,
+        traj, task=cfg.task.name, controller=controllers.label(cfg), seed=cfg.run.seed,
         status=result.status, converged=result.converged, desired_xyz_o=cfg.desired.position,
         desired_rpy_deg_o=cfg.desired.rpy_deg, wall_time_s=result.wall_time_s,
         extra={"recording": rec_mode,
                "recording_complete": bool(getattr(recorder, "complete", True)) and result.recording_ok,
                "plant": cfg.scene.plant, "feature_source": cfg.features.source,
-               "output_dir": str(out), **ep.rehearsal, **resumed, **result.learning, **ckpt})
+               "output_dir": str(out), **ep.notes, **resumed, **result.learning, **ckpt})
     write_summary_json(summary, out / "summary.json")
     if cfg.run.figures and not args.no_figures and len(traj) > 0:
         from vsrl.telemetry.plots import make_figures
 
         make_figures(traj, out / "figures", image_size=(cfg.scene.width, cfg.scene.height),
-                     desired_uv=ep.uv_desired, areas_px=areas, dt=cfg.scene.control_dt)
+                     desired_uv=env.uv_desired, areas_px=env.areas_px(), dt=cfg.scene.control_dt)
     if not args.quiet:
         print(format_summary_table(summary))
         print(f"outputs: {out}")
     return EXIT_CONVERGED if result.converged else EXIT_NOT_CONVERGED
-
-
-def _controller_name(cfg) -> str:
-    if cfg.controller.kind == "ibvs":
-        return "ibvs"
-    return f"hybrid_{cfg.rl.algorithm}"
 
 
 if __name__ == "__main__":

@@ -17,12 +17,10 @@ import signal
 import sys
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-# As vsrl.sim sets it in the workers (which inherit this environment); set here too so the
-# summary's machine line states what the episodes ran with.
-os.environ.setdefault("LP_NUM_THREADS", "1")
-
-from vsrl.sweeps import results as res  # noqa: E402 - after MUJOCO_GL
+# vsrl.sim sets the renderer's environment (MUJOCO_GL, LP_NUM_THREADS) in one place; the
+# workers inherit it, and the summary's machine line states what the episodes ran with.
+import vsrl.sim  # noqa: E402, F401
+from vsrl.sweeps import results as res  # noqa: E402 - after vsrl.sim
 from vsrl.sweeps import spec  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

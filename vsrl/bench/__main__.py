@@ -1,5 +1,5 @@
-"""`python -m vsrl.bench loop|learning|timebase [options]`; see `vsrl.bench.loop`,
-`vsrl.bench.learning` and `vsrl.bench.timebase`."""
+"""`python -m vsrl.bench loop|learning|timebase|micro [options]`; see `vsrl.bench.loop`,
+`vsrl.bench.learning`, `vsrl.bench.timebase` and `vsrl.bench.micro`."""
 
 from __future__ import annotations
 
@@ -35,6 +35,9 @@ def parse_args(argv):
     timebase = sub.add_parser("timebase", help="iteration cost and twist tracking per clock")
     timebase.add_argument("--iterations", type=int, default=200)
     timebase.add_argument("--json", type=Path, help="also write the report as JSON here")
+    micro = sub.add_parser("micro", help="recorder frame, trajectory append, blob detection")
+    micro.add_argument("--frames", type=int, default=100, help="recorder frames")
+    micro.add_argument("--json", type=Path, help="also write the report as JSON here")
     learning = sub.choices["learning"]
     learning.add_argument("--repeats", type=int, default=300)
     learning.add_argument("--iteration-ms", type=float,
@@ -50,6 +53,12 @@ def main(argv=None) -> int:
         reports = run_timebase_benchmark(args.iterations)
         print(format_reports(reports))
         payload = [r.__dict__ for r in reports]
+    elif args.which == "micro":
+        from .micro import run_micro_benchmark
+
+        r = run_micro_benchmark(args.frames)
+        print(r.format())
+        payload = r.__dict__
     elif args.which == "loop":
         from .loop import run_loop_benchmark
 

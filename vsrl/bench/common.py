@@ -13,10 +13,12 @@ DEFAULT_TASK = REPO_ROOT / "tasks" / "6_3_hybrid.toml"
 
 
 def prepare_process(torch_threads: int = 1) -> None:
-    """MUJOCO_GL=egl unless set, and few torch threads: torch's pool fights llvmpipe's render
-    threads on a small machine (DESIGN.md: 12.5 -> 8 ms per iteration with one thread)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    """The renderer's environment (``vsrl.sim`` sets MUJOCO_GL in one place), and few torch
+    threads: torch's pool fights llvmpipe's render threads on a small machine (DESIGN.md:
+    12.5 -> 8 ms per iteration with one thread)."""
     import torch
+
+    import vsrl.sim  # noqa: F401
 
     torch.set_num_threads(int(torch_threads))
 

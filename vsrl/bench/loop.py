@@ -94,16 +94,17 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
     (`rl.background_training`, `RerunRecorder(background=...)`); False does both in the loop.
     """
     prepare_process(torch_threads)
-    import vsrl.build as build_mod
     from vsrl.build import build_episode
     from vsrl.episode import run_episode
     from vsrl.telemetry import make_recorder
 
     cfg = load_task(task, list(overrides) + ['run.rerun="off"', "run.figures=false",
-                                             f"rl.background_training={str(background).lower()}"])
+                                             f"rl.background_training={str(background).lower()}",
+                                             f"controller.max_iterations={iterations}"])
     ep = build_episode(cfg, str(task))
-    env = ep.env
-    agent = getattr(getattr(ep.controller, "nnrl", None), "agent", None)
+    servo = ep.env
+    env = servo.dm_env
+    agent = ep.controller.learner
     if agent is not None and fill_db:
         fill_database(agent.database, np.random.default_rng(0))
 
@@ -114,21 +115,17 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
     recorder = make_recorder(rerun, Path(out_dir) / "bench.rrd" if rerun == "save" else None,
                              **({"jpeg_quality": jpeg_quality, "background": background}
                                 if rerun != "off" else {}))
-    intr = ep.features.intrinsics
-    recorder.log_setup(image_size=(cfg.scene.width, cfg.scene.height), fu=intr.fu, fv=intr.fv,
-                       u0=intr.u0, v0=intr.v0, grid_cell_px=cfg.rl.cell_px,
-                       areas_px=[("area 1", ep.area1.pixel_rect(ep.grid)),
-                                 ("area 2", ep.area2.pixel_rect(ep.grid))],
-                       desired_uv=ep.uv_desired, target_points_w=env.physics.target_points_w())
+    recorder.log_setup(**servo.recorder_setup())
 
     timer = StageTimer()
     timer.wrap(env.task.camera, "render", "render")
     timer.wrap(env.physics, "step", "physics")
     timer.wrap(env.task.plant, "apply_twist", "twist mapping")
     timer.wrap(env, "step", "env step")
-    timer.wrap(ep.features, "measure", "features")
-    timer.wrap(ep.features.tracker, "update", "tracking")
-    timer.wrap(ep.features.depth, "estimate", "depth")
+    timer.wrap(servo.features, "measure", "features")
+    timer.wrap(servo.features, "detect", "blob detection")
+    timer.wrap(servo.features.tracker, "update", "tracking")
+    timer.wrap(servo.features.depth, "estimate", "depth")
     timer.wrap(ep.controller, "compute", "controller")
     timer.wrap(recorder, "log_iteration", "logging")
     if rerun != "off":
@@ -136,17 +133,13 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
     if agent is not None:
         timer.wrap(agent, "_train_on", "training")
         timer.wrap(agent, "wait", "waiting for training")
-    # detect_blobs is a module global of vsrl.build, looked up at call time: time it there.
-    original_detect = build_mod.detect_blobs
-    timer.wrap(build_mod, "detect_blobs", "blob detection")
     try:
         bare_before = bare_step_render(env, bare_repeats // 2)
         timer.start()
-        result = run_episode(ep, max_iterations=iterations, recorder=recorder,
+        result = run_episode(servo, ep.controller, seed=cfg.run.seed, recorder=recorder,
                              progress=lambda k, e, i: timer.end_iteration())
         bare_after = bare_step_render(env, bare_repeats // 2)
     finally:
-        build_mod.detect_blobs = original_detect
         recorder.close()
         if tmp is not None:
             tmp.cleanup()

@@ -66,9 +66,6 @@ class StageTimer:
     def medians_ms(self) -> dict[str, float]:
         return {k: 1e3 * float(np.median(v)) for k, v in self.samples.items() if v}
 
-    def means_ms(self) -> dict[str, float]:
-        return {k: 1e3 * float(np.mean(v)) for k, v in self.samples.items() if v}
-
 
 def time_calls(fn, repeats: int) -> np.ndarray:
     """Wall time [s] of `repeats` calls of fn(), one entry per call."""

@@ -1,4 +1,6 @@
-"""Validation helpers shared by the control configs (ValueError naming field and value)."""
+"""Validation helpers of the control settings: each check raises :class:`SettingError`,
+which names the setting, the value and the requirement, so the task config
+(`vsrl.config`) can report it under the config key the setting came from."""
 
 from __future__ import annotations
 
@@ -6,24 +8,34 @@ import math
 from numbers import Integral, Real
 
 
+class SettingError(ValueError):
+    """A setting out of its range. ``name`` is the dataclass field (dotted for nested
+    settings, e.g. "adaptive.lam_0"), ``value`` what was given, ``requirement`` what it
+    must be ("must be > 0")."""
+
+    def __init__(self, name: str, value: object, requirement: str):
+        self.name, self.value, self.requirement = name, value, requirement
+        super().__init__(f"{name} {requirement}, got {value!r}")
+
+
 def real(name: str, value: object) -> float:
     """A finite real number (bools rejected: ``True`` as a gain is always a mistake)."""
     if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(float(value)):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
+        raise SettingError(name, value, "must be a finite number")
     return float(value)
 
 
 def positive(name: str, value: object) -> float:
     v = real(name, value)
     if v <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
+        raise SettingError(name, value, "must be > 0")
     return v
 
 
 def non_negative(name: str, value: object) -> float:
     v = real(name, value)
     if v < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
+        raise SettingError(name, value, "must be >= 0")
     return v
 
 
@@ -31,17 +43,23 @@ def open_unit(name: str, value: object) -> float:
     """A number strictly inside (0, 1), as the paper requires of alpha, gamma, epsilon."""
     v = real(name, value)
     if not 0.0 < v < 1.0:
-        raise ValueError(f"{name} must be in (0, 1), got {value!r}")
+        raise SettingError(name, value, "must be in (0, 1)")
     return v
 
 
 def integer(name: str, value: object, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, Integral) or int(value) < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+        raise SettingError(name, value, f"must be an integer >= {minimum}")
     return int(value)
 
 
 def choice(name: str, value: object, options: tuple[str, ...]) -> str:
     if value not in options:
-        raise ValueError(f"{name} must be one of {options}, got {value!r}")
+        raise SettingError(name, value, f"must be one of {options}")
     return str(value)
+
+
+def boolean(name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise SettingError(name, value, "must be a bool")
+    return value

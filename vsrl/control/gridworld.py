@@ -65,10 +65,6 @@ class Grid:
         row = min(max(math.floor(v / self.cell_px), 0), self.nrows - 1)
         return int(col), int(row)
 
-    def cell_center(self, cell: Cell) -> tuple[float, float]:
-        """Pixel (u, v) at the centre of a full-size cell."""
-        return ((cell[0] + 0.5) * self.cell_px, (cell[1] + 0.5) * self.cell_px)
-
     def scaled(self, cell: Cell) -> tuple[float, float]:
         """Cell scaled to [0, 1] per axis: (col / (ncols-1), row / (nrows-1)), the NN input."""
         return cell[0] / (self.ncols - 1), cell[1] / (self.nrows - 1)

@@ -8,8 +8,9 @@ points, or a recovery motion brings the lost points back (rule in
 is active its single-component action twist is sent alone. Learning continues online
 in both steps: the network trains on the database every iteration, also while IBVS
 or the recovery drives. The servo is done when every point is visible and the error
-norm is under ``tolerance_px``; the controller then returns a zero twist. The step
-never goes back from 2 to 1.
+norm is under the task's tolerance: the environment decides it and says so in the
+observation (``obs.converged``); the controller then stores its last NN-RL sample and
+returns a zero twist. The step never goes back from 2 to 1.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from . import _checks
 from .gridworld import Area
 from .ibvs import IBVS, saturate
 from .nnrl import NNRLController
-from .observation import ControlOutput, ServoObservation, error_norm
+from .observation import ControlInfo, ControlOutput, RecoveryInfo, ServoObservation, error_norm
 
 
 @dataclass(frozen=True)
@@ -41,14 +42,13 @@ class HybridConfig:
             paper's 1 cm/s linear action on its 1 s clock.
     """
 
-    tolerance_px: float = 5.0
+    tolerance_px: float = 1.0
     require_all_visible: bool = False
     recovery_step_m: float = 0.01
 
     def __post_init__(self) -> None:
         _checks.positive("tolerance_px", self.tolerance_px)
-        if not isinstance(self.require_all_visible, bool):
-            raise ValueError(f"require_all_visible must be a bool, got {self.require_all_visible!r}")
+        _checks.boolean("require_all_visible", self.require_all_visible)
         _checks.positive("recovery_step_m", self.recovery_step_m)
 
 
@@ -58,7 +58,7 @@ class HybridController:
     Each iteration, with ``c`` the tracked feature's cell (measured, or estimated from
     the other points while it is out of view, see ``nnrl.py``):
 
-    1. every point visible and the error norm under ``tolerance_px``: done, zero twist.
+    1. ``obs.converged`` (the environment's verdict): done, zero twist.
     2. step 1: NN-RL towards area 1 until ``c`` is in area 1, then step 2 (same iteration).
     3. step 2, ``c`` outside area 2 (or nothing visible): NN-RL towards area 2.
     4. step 2, ``c`` inside area 2 (the held NN-RL action ends here and is stored), with
@@ -102,8 +102,9 @@ class HybridController:
         self.step = 1
 
     @property
-    def tracked_index(self) -> int:
-        return self.nnrl.config.tracked_index
+    def learner(self):
+        """The NN-RL agent (its network and database are what a checkpoint saves)."""
+        return self.nnrl.agent
 
     def reset(self) -> None:
         """Back to step 1 for a new servo (the learnt network and database are kept)."""
@@ -137,52 +138,86 @@ class HybridController:
         return twist, ray
 
     def compute(self, obs: ServoObservation) -> ControlOutput:
-        """One iteration (rules in the class docstring). ``info`` always holds: controller
-        ("nnrl" | "ibvs" | "recovery" | "none"), delta (1 while NN-RL is active, else 0),
-        step (1 | 2), state (col, row) or None, action (-1 unless NN-RL), reward (NaN
-        unless a sample completed), q_values (n_actions,), error_norm [px] (over all
-        points; NaN unless all visible), done, plus an ``ibvs`` / ``nnrl`` / ``recovery``
-        sub-dict of the active controller's own info (recovery: reason, n_usable, ray)."""
-        all_visible = bool(np.all(obs.visible))
-        enorm = error_norm(obs.uv, self.ibvs.uv_desired) if all_visible else math.nan
-        done = all_visible and enorm < self.config.tolerance_px
+        """One iteration (rules in the class docstring). ``info`` (:class:`ControlInfo`):
+        controller ("nnrl" | "ibvs" | "recovery" | "none"), delta (1 while NN-RL is
+        active, else 0), step (1 | 2), state (col, row) or None, action (-1 unless
+        NN-RL), reward (NaN unless a sample completed), q_values (n_actions,), plus the
+        active controller's own ``ibvs`` / ``nnrl`` / ``recovery`` diagnostics."""
         cell = self.nnrl.tracked_cell(obs)
-        info = {"controller": "none", "delta": 0, "step": self.step, "state": cell, "action": -1,
-                "reward": math.nan, "q_values": np.full(self.nnrl.actions.n, np.nan),
-                "error_norm": enorm, "done": done}
+        no_q = np.full(self.nnrl.actions.n, np.nan)
 
-        if done:
-            info["reward"] = self.nnrl.interrupt(obs, self.area1 if self.step == 1 else self.area2)
-            return ControlOutput.zero(True, "done", info)
+        def info(**fields) -> ControlInfo:
+            base = {"step": self.step, "state": cell, "q_values": no_q}
+            return ControlInfo(**{**base, **fields})
 
+        if obs.converged:
+            r = self.nnrl.interrupt(obs, self.area1 if self.step == 1 else self.area2)
+            return ControlOutput.zero(True, "done", info(reward=r))
+
+        reward = math.nan
         if self.step == 1 and cell is not None and self.area1.contains(cell):
-            info["reward"] = self.nnrl.interrupt(obs, self.area1)
+            reward = self.nnrl.interrupt(obs, self.area1)
             self.step = 2
-            info["step"] = 2
 
         if self.step == 2 and cell is not None and self.area2.contains(cell):
             r = self.nnrl.interrupt(obs, self.area2)
             if not math.isnan(r):
-                info["reward"] = r
+                reward = r
             # Q-values before the pass, which may run in the background
-            info["q_values"] = self.nnrl.agent.q_values(cell)
+            q = self.nnrl.agent.q_values(cell)
             self.nnrl.train()
             usable = self.ibvs.usable(obs)
             why = self._why_not_ibvs(obs, usable)
             if not why:
                 out = self.ibvs.compute(obs)
                 if out.valid:
-                    info.update(controller="ibvs", ibvs=out.info)
-                    return ControlOutput(out.twist, out.valid, out.reason, info)
+                    return ControlOutput(out.twist, out.valid, out.reason,
+                                         info(controller="ibvs", reward=reward, q_values=q,
+                                              ibvs=out.info.ibvs))
                 why = f"IBVS: {out.reason}"
             twist, ray = self.recovery_twist(self.nnrl.tracked_pixel(obs)[0])
-            info.update(controller="recovery",
-                        recovery={"reason": why, "n_usable": int(np.count_nonzero(usable)), "ray": ray})
-            return ControlOutput(twist, True, f"recovery: {why}", info)
+            details = RecoveryInfo(why, int(np.count_nonzero(usable)), ray)
+            return ControlOutput(twist, True, f"recovery: {why}",
+                                 info(controller="recovery", reward=reward, q_values=q, recovery=details))
 
         out = self.nnrl.compute(obs, self.area1 if self.step == 1 else self.area2)
         sub = out.info
-        if not math.isnan(sub["reward"]):
-            info["reward"] = sub["reward"]
-        info.update(controller="nnrl", delta=1, action=sub["action"], q_values=sub["q_values"], nnrl=sub)
-        return ControlOutput(out.twist, out.valid, out.reason, info)
+        if not math.isnan(sub.reward):
+            reward = sub.reward
+        return ControlOutput(out.twist, out.valid, out.reason,
+                             info(controller="nnrl", delta=1, action=sub.action, reward=reward,
+                                  q_values=sub.q_values, nnrl=sub.nnrl))
+
+
+def from_task(cfg, context):
+    """Registry builder (``vsrl.controllers``): the hybrid with its NN-RL agent, warmed up on
+    the grid world unless ``context.rehearse`` is False (a resumed run loads its network)."""
+    import torch
+
+    from vsrl.controllers import Built
+
+    from .actions import ActionSet
+    from .agents import NNQLearning, NNSarsa
+    from .database import SampleDatabase
+    from .qnet import QNetwork
+    from .rehearsal import rehearse
+
+    rl, grid = cfg.rl, context.grid
+    rng = context.controller_rng()
+    torch_gen = torch.Generator().manual_seed(context.seed)
+    ibvs = IBVS(cfg.ibvs.build(cfg.scene.control_dt), context.intrinsics, context.uv_desired,
+                context.Z_desired)
+    actions = ActionSet(**rl.action_set())
+    qnet = QNetwork(grid.shape, actions.n, rl.network.build(), torch_gen)
+    database = SampleDatabase(**rl.database.build(), grid_shape=grid.shape, n_actions=actions.n)
+    agent_cls = NNQLearning if rl.algorithm == "q_learning" else NNSarsa
+    agent = agent_cls(qnet, database, rl.agent_config(), rng)
+    nnrl = NNRLController(agent, grid, context.area1, actions, rl.nnrl_config(),
+                          uv_desired=context.uv_desired)
+    # Rehearse toward the smaller area: it is nested in the other, so its policy serves both.
+    area1, area2 = context.area1, context.area2
+    smaller = min((area1, area2), key=lambda a: a.size_cells[0] * a.size_cells[1])
+    tracked = context.uv_desired[rl.tracked_index]
+    notes = rehearse(nnrl, smaller, tracked, context.intrinsics,
+                     rl.rehearsal_config(context.rehearse, float(np.mean(context.Z_desired))), rng)
+    return Built(HybridController(nnrl, ibvs, area1, area2, cfg.controller.hybrid_config()), notes)

@@ -20,7 +20,7 @@ from vsrl.vision.camera import Intrinsics
 from vsrl.vision.interaction import MODES, estimate_interaction_matrix
 
 from . import _checks
-from .observation import ControlOutput, ServoObservation
+from .observation import ControlInfo, ControlOutput, IBVSInfo, ServoObservation
 
 
 @dataclass(frozen=True)
@@ -43,9 +43,9 @@ class AdaptiveGain:
         _checks.positive("adaptive.lam_inf", self.lam_inf)
         _checks.positive("adaptive.slope", self.slope)
         if _checks.real("adaptive.lam_0", self.lam_0) <= self.lam_inf:
-            raise ValueError(f"adaptive.lam_0 must be > lam_inf ({self.lam_inf!r}), got {self.lam_0!r}")
+            raise _checks.SettingError("adaptive.lam_0", self.lam_0, f"must be > lam_inf ({self.lam_inf!r})")
         if self.lam_0 > 1.0:
-            raise ValueError(f"adaptive.lam_0 must be <= 1 (per-iteration gain), got {self.lam_0!r}")
+            raise _checks.SettingError("adaptive.lam_0", self.lam_0, "must be <= 1 (a per-iteration gain)")
 
     def __call__(self, error_norm: float) -> float:
         span = self.lam_0 - self.lam_inf
@@ -61,7 +61,7 @@ class IBVSConfig:
             ``adaptive`` is set.
         dt: control period [s], > 0.
         interaction: which ``L_e`` estimate Eq 5 uses: "current", "desired" or "mean".
-        max_linear: bound on |v| [m/s]; max_angular: bound on |w| [rad/s].
+        max_linear: bound on |v| [m/s]; max_angular: bound on |w| [rad/s] (30 deg/s).
         adaptive: optional :class:`AdaptiveGain` (or a tuple ``(lam_0, lam_inf, slope)``).
         translation_only: control (vx, vy, vz) only, rotation held at zero (the
             paper's experiments move the camera in position only).
@@ -69,17 +69,17 @@ class IBVSConfig:
     """
 
     lam: float = 0.008
-    dt: float = 0.04
+    dt: float = 1.0  # the paper's clock, as scene.control_dt (tests/test_config_defaults.py)
     interaction: str = "current"
     max_linear: float = 0.25
-    max_angular: float = 0.5
+    max_angular: float = math.radians(30.0)
     adaptive: AdaptiveGain | tuple | None = None
     translation_only: bool = False
     min_points: int = 3
 
     def __post_init__(self) -> None:
         if not 0.0 < _checks.real("lam", self.lam) <= 1.0:
-            raise ValueError(f"lam must be in (0, 1] (a per-iteration gain), got {self.lam!r}")
+            raise _checks.SettingError("lam", self.lam, "must be in (0, 1] (a per-iteration gain)")
         _checks.positive("dt", self.dt)
         _checks.choice("interaction", self.interaction, MODES)
         _checks.positive("max_linear", self.max_linear)
@@ -90,8 +90,7 @@ class IBVSConfig:
             except TypeError as exc:
                 raise ValueError(f"adaptive must be (lam_0, lam_inf, slope), got {self.adaptive!r}") from exc
             object.__setattr__(self, "adaptive", gain)
-        if not isinstance(self.translation_only, bool):
-            raise ValueError(f"translation_only must be a bool, got {self.translation_only!r}")
+        _checks.boolean("translation_only", self.translation_only)
         _checks.integer("min_points", self.min_points, 1)
 
     def gain(self, error_norm: float) -> float:
@@ -140,6 +139,11 @@ class IBVS:
         if not np.all(self.Z_desired > 0):
             raise ValueError("Z_desired must be positive and finite")
 
+    learner = None  # IBVS does not learn
+
+    def reset(self) -> None:
+        """Nothing to forget: Eq 5 has no state."""
+
     @property
     def n_dof(self) -> int:
         return 3 if self.config.translation_only else 6
@@ -161,18 +165,17 @@ class IBVS:
         Fewer than ``min_points`` usable points or a rank-deficient ``L`` give a zero twist
         with ``valid`` False.
 
-        ``info``: error_norm [px] over the used points, lambda, rank, condition
-        (of the controlled columns of L), n_points (used), saturation factor.
+        ``info``: controller "ibvs" ("none" without a command), step 2, and an
+        :class:`IBVSInfo` (error norm over the used points, gain, rank and condition of the
+        controlled columns of L, points used, saturation factor).
         """
         if obs.n_points != self.uv_desired.shape[0]:
             raise ValueError(f"observation has {obs.n_points} points, controller expects {self.uv_desired.shape[0]}")
         cfg = self.config
         mask = self.usable(obs)
         n = int(np.count_nonzero(mask))
-        info = {"error_norm": math.nan, "lambda": math.nan, "rank": 0, "condition": math.inf,
-                "n_points": n, "saturation": 1.0}
         if n < cfg.min_points or n == 0:
-            return ControlOutput.zero(False, "too few points", info)
+            return ControlOutput.zero(False, "too few points", _info(IBVSInfo(n_points=n)))
 
         error = (obs.uv[mask] - self.uv_desired[mask]).reshape(-1)
         enorm = float(np.linalg.norm(error))
@@ -184,13 +187,24 @@ class IBVS:
         tol = sv[0] * max(L.shape) * np.finfo(float).eps if sv.size else 0.0
         rank = int(np.count_nonzero(sv > tol))
         lam = cfg.gain(enorm)
-        info.update(error_norm=enorm, **{"lambda": lam}, rank=rank,
-                    condition=float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf)
+        condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
         if rank < self.n_dof:
-            return ControlOutput.zero(False, f"rank-deficient interaction matrix ({rank} < {self.n_dof})", info)
+            return ControlOutput.zero(False, f"rank-deficient interaction matrix ({rank} < {self.n_dof})",
+                                      _info(IBVSInfo(enorm, lam, rank, condition, n)))
 
         twist = np.zeros(6)
         twist[: self.n_dof] = -(lam / cfg.dt) * (np.linalg.pinv(L) @ error)
         twist, factor = saturate(twist, cfg.max_linear, cfg.max_angular)
-        info["saturation"] = factor
-        return ControlOutput(twist, True, "", info)
+        return ControlOutput(twist, True, "", _info(IBVSInfo(enorm, lam, rank, condition, n, factor), True))
+
+
+def _info(details: IBVSInfo, valid: bool = False) -> ControlInfo:
+    return ControlInfo(controller="ibvs" if valid else "none", ibvs=details)
+
+
+def from_task(cfg, context):
+    """Registry builder (``vsrl.controllers``): IBVS alone, the paper's baseline."""
+    from vsrl.controllers import Built
+
+    return Built(IBVS(cfg.ibvs.build(cfg.scene.control_dt), context.intrinsics,
+                      context.uv_desired, context.Z_desired))

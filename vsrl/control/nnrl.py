@@ -38,7 +38,7 @@ from .actions import ActionSet
 from .agents import NNAgent
 from .database import Sample
 from .gridworld import Area, Cell, Grid
-from .observation import ControlOutput, ServoObservation
+from .observation import ControlInfo, ControlOutput, NNRLInfo, ServoObservation
 from .reward import RewardConfig, reward
 
 
@@ -67,7 +67,7 @@ class NNRLConfig:
     explore: bool = True
     learn: bool = True
     reward: RewardConfig = RewardConfig()
-    background_training: bool = False
+    background_training: bool = True
 
     def __post_init__(self) -> None:
         _checks.choice("hold", self.hold, ("cell_change", "fixed"))
@@ -75,8 +75,7 @@ class NNRLConfig:
         _checks.integer("max_hold", self.max_hold, 1)
         _checks.integer("tracked_index", self.tracked_index, 0)
         for name in ("explore", "learn", "background_training"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+            _checks.boolean(name, getattr(self, name))
         if not isinstance(self.reward, RewardConfig):
             raise ValueError(f"reward must be a RewardConfig, got {self.reward!r}")
 
@@ -188,36 +187,39 @@ class NNRLController:
     def compute(self, obs: ServoObservation, area: Area | None = None) -> ControlOutput:
         """One control iteration: twist (6,) of the held action, zero inside the area.
 
-        ``info``: state (col, row), action (-1 if none), reward (NaN unless a sample
-        was completed), q_values (n_actions,), hold (iterations into the current
-        action), db_event (("added"|"replaced", index) or None), tracked
-        ("measured"|"estimated"|"lost"), loss.
+        ``info``: controller "nnrl", delta 1, state (col, row) or None, action (-1 if
+        none), reward (NaN unless a sample was completed), q_values (n_actions,), and an
+        :class:`NNRLInfo` (hold, db_event, tracked, loss).
         """
         area = self.area if area is None else area
         uv, how = self.tracked_pixel(obs)
-        info = {"state": None, "action": -1, "reward": math.nan,
-                "q_values": np.full(self.actions.n, np.nan), "hold": 0, "db_event": None,
-                "tracked": how, "loss": math.nan}
+        no_q = np.full(self.actions.n, np.nan)
         if uv is None:
             self._held = None
-            info["loss"] = self.train()
-            return ControlOutput.zero(False, "no feature visible", info)
+            loss = self.train()
+            return ControlOutput.zero(False, "no feature visible",
+                                      _info(None, -1, math.nan, no_q, NNRLInfo(0, None, how, loss)))
 
         cell = self.grid.cell_of(float(uv[0]), float(uv[1]))
-        info["state"] = cell
+        r, event = math.nan, None
         if self._held is not None:
             self._held.iterations += 1
             if self._hold_over(self._held, cell):
-                info["reward"], info["db_event"] = self._close(cell, area, continue_=True)
+                r, event = self._close(cell, area, continue_=True)
         elif not area.contains(cell):
             self._held = _Held(cell, self.agent.select_action(cell, self.config.explore), 0)
 
         # Q-values before the pass: the values the action was chosen with, and reading them
         # after a background pass had started would wait for it.
-        info["q_values"] = self.agent.q_values(cell)
-        info["loss"] = self.train()
+        q = self.agent.q_values(cell)
+        loss = self.train()
         if self._held is None:
-            return ControlOutput.zero(True, "in area", info)
-        info["action"] = self._held.action
-        info["hold"] = self._held.iterations
-        return ControlOutput(self.actions.twist(self._held.action), True, "", info)
+            return ControlOutput.zero(True, "in area", _info(cell, -1, r, q, NNRLInfo(0, event, how, loss)))
+        held = self._held
+        return ControlOutput(self.actions.twist(held.action), True, "",
+                             _info(cell, held.action, r, q, NNRLInfo(held.iterations, event, how, loss)))
+
+
+def _info(cell, action: int, r: float, q: np.ndarray, details: NNRLInfo) -> ControlInfo:
+    return ControlInfo(controller="nnrl", delta=1, state=cell, action=action, reward=r,
+                       q_values=q, nnrl=details)

@@ -1,4 +1,5 @@
-"""What a controller sees and what it returns.
+"""The controller interface: what a controller sees, what it returns, and the protocol
+every controller kind implements.
 
 Controllers are pure: a :class:`ServoObservation` goes in, a :class:`ControlOutput`
 comes out. Nothing here knows about the simulator or the recorder.
@@ -6,9 +7,14 @@ comes out. Nothing here knows about the simulator or the recorder.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .agents import NNAgent
 
 
 @dataclass(frozen=True)
@@ -21,6 +27,10 @@ class ServoObservation:
         visible: shape (N,), bool.
         depth: shape (N,), estimated depth ``Z_hat`` of each point in the optical
             frame [m]; NaN where unknown.
+        converged: the environment's verdict that this observation ends the servo (every
+            point visible and the error norm under the task's tolerance). The environment
+            alone decides it; a controller only winds down on it (the hybrid stores its
+            last NN-RL sample) and its twist is not applied.
 
     Arrays are copied and made read-only so a controller cannot alter the caller's data.
     A point counts as visible only if ``visible`` is set and its ``uv`` is finite.
@@ -29,6 +39,7 @@ class ServoObservation:
     uv: np.ndarray
     visible: np.ndarray
     depth: np.ndarray
+    converged: bool = False
 
     def __post_init__(self) -> None:
         uv = np.array(self.uv, dtype=float)
@@ -43,6 +54,7 @@ class ServoObservation:
             raise ValueError(f"depth must have shape ({n},), got {depth.shape}")
         # A "visible" flag on a NaN coordinate would poison every downstream sum.
         visible &= np.all(np.isfinite(uv), axis=1)
+        object.__setattr__(self, "converged", bool(self.converged))
         for name, arr in (("uv", uv), ("visible", visible), ("depth", depth)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -56,6 +68,82 @@ class ServoObservation:
         return int(np.count_nonzero(self.visible))
 
 
+@dataclass(frozen=True)
+class IBVSInfo:
+    """Diagnostics of one Eq 5 evaluation.
+
+    Attributes:
+        error_norm: |e| [px] over the points used (NaN if too few).
+        lam: the gain of this iteration (per iteration; NaN if not computed).
+        rank: rank of the controlled columns of L.
+        condition: their condition number (inf if singular).
+        n_points: points used.
+        saturation: common factor the twist was scaled by (1 = not saturated).
+    """
+
+    error_norm: float = math.nan
+    lam: float = math.nan
+    rank: int = 0
+    condition: float = math.inf
+    n_points: int = 0
+    saturation: float = 1.0
+
+
+@dataclass(frozen=True)
+class NNRLInfo:
+    """Diagnostics of one NN-RL iteration (Algorithm 1).
+
+    Attributes:
+        hold: iterations into the current action.
+        db_event: ("added" | "replaced", index) if a sample entered the database, else None.
+        tracked: how the tracked feature was found: "measured" | "estimated" | "lost".
+        loss: the training pass's loss (with background training, the previous pass's).
+    """
+
+    hold: int = 0
+    db_event: tuple[str, int] | None = None
+    tracked: str = "lost"
+    loss: float = math.nan
+
+
+@dataclass(frozen=True)
+class RecoveryInfo:
+    """Why the hybrid's recovery motion drives (Fig 3 rule 4c), how many points IBVS could
+    use, and the line of sight (3,) it backs off along (optical frame, unit)."""
+
+    reason: str
+    n_usable: int
+    ray: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControlInfo:
+    """What a controller reports each iteration (the trajectory's and the recorder's columns).
+
+    Attributes:
+        controller: who produced the twist: "ibvs" | "nnrl" | "recovery" | "none".
+        step: the hybrid's step (1 centring, 2 approach); 2 for IBVS alone (the paper's
+            baseline is step 2 throughout).
+        delta: 1 while NN-RL drives (the paper's switching signal), else 0.
+        state: the tracked feature's grid cell (col, row), or None.
+        action: index of the NN-RL action applied, -1 if none.
+        reward: Eq 18 reward of a sample completed this iteration, NaN if none.
+        q_values: (n_actions,) Q-values in ``state`` before this iteration's pass, or None.
+        ibvs, nnrl, recovery: the active sub-controller's own diagnostics (None otherwise).
+    """
+
+    controller: str = "none"
+    step: int = 2
+    delta: int = 0
+    state: tuple[int, int] | None = None
+    action: int = -1
+    reward: float = math.nan
+    q_values: np.ndarray | None = None
+    ibvs: IBVSInfo | None = None
+    nnrl: NNRLInfo | None = None
+    recovery: RecoveryInfo | None = None
+
+
 @dataclass
 class ControlOutput:
     """One iteration's command.
@@ -66,20 +154,40 @@ class ControlOutput:
         valid: False when the controller could not compute a command (the twist is
             then zero, and ``reason`` says why).
         reason: short human-readable cause; empty when nothing to report.
-        info: per-iteration diagnostics for logging (plain floats, ints, arrays).
+        info: :class:`ControlInfo`, the per-iteration diagnostics.
     """
 
     twist: np.ndarray
     valid: bool
     reason: str = ""
-    info: dict = field(default_factory=dict)
+    info: ControlInfo = field(default_factory=ControlInfo)
 
     def __post_init__(self) -> None:
         self.twist = np.asarray(self.twist, dtype=float).reshape(6)
+        if not isinstance(self.info, ControlInfo):
+            raise TypeError(f"info must be a ControlInfo, got {type(self.info).__name__}")
 
     @classmethod
-    def zero(cls, valid: bool, reason: str, info: dict | None = None) -> "ControlOutput":
-        return cls(np.zeros(6), valid, reason, dict(info or {}))
+    def zero(cls, valid: bool, reason: str, info: ControlInfo | None = None) -> "ControlOutput":
+        return cls(np.zeros(6), valid, reason, info if info is not None else ControlInfo())
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the episode loop needs of a controller (registered in ``vsrl.control.registry``).
+
+    ``reset()`` starts a new servo (learnt state such as a network is kept);
+    ``compute(obs)`` returns one iteration's command; ``learner`` is the online learning
+    agent whose network and database a checkpoint saves, or None for a controller that
+    does not learn.
+    """
+
+    def reset(self) -> None: ...
+
+    def compute(self, obs: ServoObservation) -> ControlOutput: ...
+
+    @property
+    def learner(self) -> "NNAgent | None": ...
 
 
 def error_norm(uv: np.ndarray, uv_desired: np.ndarray, mask: np.ndarray | None = None) -> float:

@@ -29,11 +29,9 @@ class QNetConfig:
             ("small random values", Section 4.3).
         q_scale: Q units per unit of network output (see module docstring).
         optimizer: "adam" or "sgd" (plain full-batch gradient descent).
-        lr: learning rate of the optimiser. Adam at 0.03 with 3 epochs learnt the
-            test grid world (tests/test_control_learning.py) about as well as 0.01
-            with 5 epochs, for 40 % less compute.
+        lr: learning rate of the optimiser (the tasks' 0.01 with Adam).
         epochs: full-batch passes per ``fit`` call (one call per control iteration);
-            3 passes on ~550 samples take ~1-3 ms with one torch thread.
+            5 passes on ~550 samples take ~2-4 ms with one torch thread.
         max_loss: mean squared error [Q units^2] above which a ``fit`` call counts as an
             exploding loss and is skipped. Eq 18's rewards bound |Q| by 100 / (1 - gamma)
             (about 330 at gamma 0.7), so an honest error stays under ~1e6; the default 1e8
@@ -44,8 +42,8 @@ class QNetConfig:
     init_scale: float = 0.1
     q_scale: float = 100.0
     optimizer: str = "adam"
-    lr: float = 0.03
-    epochs: int = 3
+    lr: float = 0.01
+    epochs: int = 5
     max_loss: float = 1e8
 
     def __post_init__(self) -> None:

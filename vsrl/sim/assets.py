@@ -1,8 +1,8 @@
 """Locating and compiling the MJCF scenes of models/.
 
-The UR5 meshes come from the installed example-robot-data package; their folder is resolved at
-load time (the package ships data only, under `<site-packages>/cmeel.prefix/share/`), so no
-install path is ever written in a model file.
+The arms' meshes come from the installed example-robot-data package; their folder is resolved
+at load time (the package ships data only, under `<site-packages>/cmeel.prefix/share/`), so no
+install path is ever written in a model file. Which arms exist is `vsrl.sim.arms`.
 """
 
 from __future__ import annotations
@@ -12,16 +12,17 @@ from pathlib import Path
 
 import mujoco
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+from vsrl.sim import arms
+from vsrl.sim.arms import MODELS_DIR
 
+#: The default robot's (UR5) and the free camera's scenes, by (plant, target). Other arms'
+#: scenes: `scene_path(plant, target, robot)` or `arms.get_arm(robot).scenes`.
 SCENES = {
-    ("arm", "points"): "scene_arm_points.xml",
-    ("arm", "blobs"): "scene_arm_blobs.xml",
+    **{("arm", target): name for target, name in arms.get_arm(arms.DEFAULT_ARM).scenes.items()},
     ("free", "points"): "scene_free_points.xml",
     ("free", "blobs"): "scene_free_blobs.xml",
 }
-ARM_FILE = "ur5_arm.xml"
-_MESH_ANCHOR = "ur5/"
+ARM_FILE = arms.get_arm(arms.DEFAULT_ARM).arm_file
 
 
 class AssetError(RuntimeError):
@@ -44,6 +45,11 @@ def example_robot_data_dir() -> Path:
     )
 
 
+def arm_mesh_dir(robot: str) -> Path:
+    """Folder of the installed package that an arm's `mesh_prefix` stands for."""
+    return example_robot_data_dir() / arms.get_arm(robot).mesh_dir
+
+
 def ur5_mesh_dir() -> Path:
     return example_robot_data_dir() / "ur_description" / "meshes"
 
@@ -52,37 +58,50 @@ def ur5_urdf_path() -> Path:
     return example_robot_data_dir() / "ur_description" / "urdf" / "ur5_robot.urdf"
 
 
-def scene_path(plant: str, target: str) -> Path:
+def panda_urdf_path() -> Path:
+    return example_robot_data_dir() / "panda_description" / "urdf" / "panda.urdf"
+
+
+def scene_path(plant: str, target: str, robot: str = arms.DEFAULT_ARM) -> Path:
+    """The built-in scene for a plant ("arm" or "free"), a target ("points" or "blobs") and,
+    for the arm, a robot of `vsrl.sim.arms` (ignored by the free camera)."""
     try:
-        name = SCENES[(plant, target)]
-    except KeyError:
-        raise AssetError(f"no scene for plant={plant!r}, target={target!r}; "
-                         f"known: {sorted(SCENES)}") from None
-    return MODELS_DIR / name
+        if plant == "arm":
+            return arms.get_arm(robot).scene_path(target)
+        return MODELS_DIR / SCENES[(plant, target)]
+    except (KeyError, arms.UnknownArmError) as err:
+        raise AssetError(f"no scene for plant={plant!r}, target={target!r}, robot={robot!r} "
+                         f"(known: {sorted(SCENES)}, robots {arms.known_arms()}): {err}") from None
+
+
+def _resolve_mesh(file: str) -> str:
+    """Absolute path of an arm mesh written as `<mesh_prefix>...` in its MJCF; other files are
+    left as they are (MuJoCo resolves them against the model's folder)."""
+    for arm in arms.ARMS.values():
+        if arm.mesh_prefix in file:
+            # Includes prefix the including file's folder; keep only the part after the prefix.
+            rel = file[file.index(arm.mesh_prefix) + len(arm.mesh_prefix):]
+            return str(example_robot_data_dir() / arm.mesh_dir / rel)
+    return file
 
 
 def load_spec(path: Path) -> mujoco.MjSpec:
-    """Parse an MJCF file and point its UR5 meshes at the installed example-robot-data."""
+    """Parse an MJCF file and point its arm meshes at the installed example-robot-data."""
     path = Path(path)
     if not path.is_file():
         raise AssetError(f"model file not found: {path}")
     spec = mujoco.MjSpec.from_file(str(path))
-    meshes = list(spec.meshes)
-    if meshes:
-        mesh_dir = ur5_mesh_dir()
-        for mesh in meshes:
-            # Includes prefix the including file's folder; keep only the package-relative part.
-            rel = mesh.file[mesh.file.index(_MESH_ANCHOR):] if _MESH_ANCHOR in mesh.file else mesh.file
-            mesh.file = str(mesh_dir / rel)
+    for mesh in spec.meshes:
+        mesh.file = _resolve_mesh(mesh.file)
     return spec
 
 
 def compile_scene(plant: str, target: str, *, width: int | None = None,
                   height: int | None = None, fovy_deg: float | None = None,
-                  path: Path | None = None) -> mujoco.MjModel:
-    """Compile a scene (the built-in one for plant/target, or `path`); optionally set the
+                  path: Path | None = None, robot: str = arms.DEFAULT_ARM) -> mujoco.MjModel:
+    """Compile a scene (the built-in one for plant/target/robot, or `path`); optionally set the
     wrist camera's resolution (pixels) and vertical field of view (degrees)."""
-    path = Path(path) if path else scene_path(plant, target)
+    path = Path(path) if path else scene_path(plant, target, robot)
     spec = load_spec(path)
     cam = spec.camera("wrist_camera")
     if cam is None:
@@ -97,6 +116,16 @@ def compile_scene(plant: str, target: str, *, width: int | None = None,
         raise AssetError(f"cannot compile {path}: {err}") from err
 
 
-def flattened_arm_xml() -> str:
-    """The arm MJCF with absolute mesh paths (for Pinocchio's MJCF parser)."""
-    return load_spec(MODELS_DIR / ARM_FILE).to_xml()
+def flattened_xml(path: Path) -> str:
+    """One MJCF file, includes inlined and mesh paths absolute: what MuJoCo compiles, in a form
+    Pinocchio's MJCF parser reads."""
+    spec = load_spec(path)
+    try:
+        return spec.to_xml()
+    except ValueError as err:
+        raise AssetError(f"cannot compile {path}: {err}") from err
+
+
+def flattened_arm_xml(robot: str = arms.DEFAULT_ARM) -> str:
+    """The arm MJCF alone with absolute mesh paths."""
+    return flattened_xml(arms.get_arm(robot).arm_path)

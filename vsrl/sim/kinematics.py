@@ -1,8 +1,11 @@
 """Arm kinematics with Pinocchio: forward kinematics, Jacobian and inverse kinematics of the
 camera optical frame.
 
-Pinocchio reads the same MJCF as MuJoCo (models/ur5_arm.xml); it keeps MJCF sites as frames, so
-the `optical_frame` site is a Pinocchio frame. Joint order equals MuJoCo's qpos order.
+Pinocchio reads the MJCF that MuJoCo compiles for the episode: the scene file (built-in or a
+custom `scene.model_file`) flattened into one file with absolute mesh paths, so the kinematics
+are always those of the scene's own arm. It keeps MJCF sites as frames, so the `optical_frame`
+site is a Pinocchio frame, in the MuJoCo world frame. The constructor checks that Pinocchio's
+joints are MuJoCo's qpos, in the same order.
 """
 
 from __future__ import annotations
@@ -11,10 +14,11 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 
-from vsrl.sim import assets
+from vsrl.sim import arms, assets
 
 OPTICAL_FRAME = "optical_frame"
 
@@ -29,22 +33,52 @@ class IKResult:
 
 
 class ArmKinematics:
-    """Kinematic model of the UR5 up to the optical frame c, in the MuJoCo world frame w."""
+    """Kinematic model of an arm up to the optical frame c, in the MuJoCo world frame w.
 
-    def __init__(self, frame: str = OPTICAL_FRAME):
-        xml = assets.flattened_arm_xml()
+    `model_file`: an MJCF scene or arm file (includes and example-robot-data meshes resolved as
+    MuJoCo loads them); default: the UR5 of models/ur5_arm.xml. Use `from_scene` for the
+    episode's scene.
+    """
+
+    def __init__(self, model_file: str | Path | None = None, frame: str = OPTICAL_FRAME):
+        path = Path(model_file) if model_file else arms.get_arm(arms.DEFAULT_ARM).arm_path
+        spec = assets.load_spec(path)
+        try:
+            mj_model = spec.compile()  # what MuJoCo simulates
+            xml = spec.to_xml()
+        except ValueError as err:
+            raise assets.AssetError(f"cannot compile {path}: {err}") from err
         with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "ur5_arm_flat.xml"
-            path.write_text(xml)
-            self.model = pin.buildModelFromMJCF(str(path))
+            flat = Path(tmp) / (path.stem + "_flat.xml")
+            flat.write_text(xml)
+            self.model = pin.buildModelFromMJCF(str(flat))
         self.data = self.model.createData()
+        self.source = path
         if not self.model.existFrame(frame):
-            raise assets.AssetError(f"frame {frame!r} missing from the arm model")
+            raise assets.AssetError(f"frame {frame!r} missing from the arm model of {path}")
         self.frame_id = self.model.getFrameId(frame)
         self.nq = self.model.nq
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
         self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
+        self.check_matches(mj_model)
+
+    @classmethod
+    def from_scene(cls, scene_file: str | Path, frame: str = OPTICAL_FRAME) -> ArmKinematics:
+        """The kinematics of the arm in a scene file, as MuJoCo compiles it."""
+        return cls(scene_file, frame)
+
+    def check_matches(self, mj_model: mujoco.MjModel) -> None:
+        """Raise AssetError unless MuJoCo's qpos is exactly this model's joints, in order, all
+        one-dof hinges or slides (the plant writes IK solutions straight into qpos)."""
+        names = [mj_model.joint(i).name for i in range(mj_model.njnt)]
+        scalar = all(int(t) in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
+                     for t in mj_model.jnt_type)
+        if names != self.joint_names or mj_model.nq != self.nq or not scalar:
+            raise assets.AssetError(
+                f"{self.source}: Pinocchio's joints {self.joint_names} (nq {self.nq}) are not "
+                f"MuJoCo's qpos {names} (nq {mj_model.nq}); a scene for the arm plant may "
+                "contain only the arm's hinge joints")
 
     def forward(self, q: np.ndarray) -> np.ndarray:
         """wMc (4x4) of the optical frame at joint positions q (rad)."""

@@ -1,5 +1,6 @@
-"""The two plants behind one twist interface: the UR5 arm (physics, Pinocchio DLS mapping) and
-the paper's free-flying camera (kinematic, exponential-map integration).
+"""The two plants behind one twist interface: an arm (physics, Pinocchio DLS mapping; the UR5
+or the Panda of `vsrl.sim.arms`, kinematics from the episode's own scene) and the paper's
+free-flying camera (kinematic, exponential-map integration).
 
 Both take a camera twist [vx vy vz wx wy wz] in the optical frame (m/s, rad/s) and report a
 `Status`. Poses: `wMc` is the optical frame in the MuJoCo world.
@@ -7,11 +8,14 @@ Both take a camera twist [vx vy vz wx wy wz] in the optical frame (m/s, rad/s) a
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pinocchio as pin
 
-from vsrl.sim import poses
+from vsrl.sim import arms, poses
 from vsrl.sim.kinematics import ArmKinematics
 from vsrl.sim.status import Status
 from vsrl.sim.twist_mapping import JointCommand, TwistMappingConfig, map_twist
@@ -31,21 +35,36 @@ def site_pose(physics, name: str) -> np.ndarray:
 
 
 class ArmPlant:
-    """UR5 with velocity-servoed joints; the twist is mapped to joint velocities each step."""
+    """An arm with velocity-servoed joints; the twist is mapped to joint velocities each step.
+
+    `kinematics`: the Pinocchio model of the scene's own arm (default: the built-in scene of
+    `arm`); `arm`: the robot's entry in `vsrl.sim.arms` (home keyframe, joint speed limit).
+    """
 
     kind = "arm"
 
-    def __init__(self, mapping: TwistMappingConfig | None = None):
-        self.kinematics = ArmKinematics()
-        self.mapping = mapping or TwistMappingConfig()
+    def __init__(self, mapping: TwistMappingConfig | None = None,
+                 kinematics: ArmKinematics | None = None, arm: arms.ArmSpec | None = None):
+        self.arm = arm or arms.get_arm(arms.DEFAULT_ARM)
+        self.kinematics = kinematics or ArmKinematics.from_scene(self.arm.scene_path("points"))
+        mapping = mapping or TwistMappingConfig()
+        if self.arm.max_joint_speed < mapping.max_joint_speed:
+            # The arm's own speed limit wins (the Panda's 2.175 rad/s); the UR5's equals the
+            # default pi, so its mapping is left exactly as configured.
+            mapping = dataclasses.replace(mapping, max_joint_speed=self.arm.max_joint_speed)
+        self.mapping = mapping
         self.last_command = JointCommand(np.zeros(self.kinematics.nq), Status.OK, 1.0, float("nan"))
         self._held_twist: np.ndarray | None = None
+        self._q_rest: np.ndarray | None = None  # null-space rest posture of a redundant arm
 
     def home_qpos(self, physics) -> np.ndarray:
-        return np.asarray(physics.model.key_qpos[physics.model.key("home").id]).copy()
+        return np.asarray(physics.model.key_qpos[physics.model.key(self.arm.home_key).id]).copy()
 
     def reset(self, physics, wMc: np.ndarray) -> None:
-        ik = self.kinematics.inverse(wMc, self.home_qpos(physics))
+        # The episode's model must be the one the kinematics were built from.
+        self.kinematics.check_matches(physics.model)
+        self._q_rest = self.home_qpos(physics)
+        ik = self.kinematics.inverse(wMc, self._q_rest)
         if not ik.converged:
             raise PlantError(
                 f"the arm cannot reach the start pose (IK error {ik.position_error_m:.2e} m, "
@@ -59,7 +78,8 @@ class ArmPlant:
     def apply_twist(self, physics, twist: np.ndarray, dt: float) -> Status:
         q = np.asarray(physics.data.qpos).copy()
         J = self.kinematics.jacobian(q)
-        cmd = map_twist(twist, J, q, self.kinematics.lower, self.kinematics.upper, self.mapping)
+        cmd = map_twist(twist, J, q, self.kinematics.lower, self.kinematics.upper, self.mapping,
+                        q_rest=self._q_rest)
         physics.data.ctrl[:] = cmd.qdot
         self.last_command = cmd
         self._held_twist = np.array(twist, dtype=float) if cmd.status == Status.OK else None
@@ -139,9 +159,15 @@ class FreeCameraPlant:
         return self.camera_pose(physics)[:3, 3][None, :]
 
 
-def make_plant(kind: str, mapping: TwistMappingConfig | None = None):
+def make_plant(kind: str, mapping: TwistMappingConfig | None = None, *,
+               scene_file: str | Path | None = None, robot: str = arms.DEFAULT_ARM):
+    """The plant of a scene. For the arm, `scene_file` is the MJCF the episode compiles (its
+    kinematics are built from it; default: the robot's built-in points scene) and `robot` names
+    the arm in `vsrl.sim.arms` (home keyframe, speed limit). Both are ignored by "free"."""
     if kind == "arm":
-        return ArmPlant(mapping)
+        arm = arms.get_arm(robot)
+        scene = Path(scene_file) if scene_file else arm.scene_path("points")
+        return ArmPlant(mapping, ArmKinematics.from_scene(scene), arm)
     if kind == "free":
         return FreeCameraPlant()
     raise ValueError(f"unknown plant {kind!r} (expected 'arm' or 'free')")

@@ -10,6 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+# The project's one rigid-transform inverse lives in vision, below sim in the import order
+# (DESIGN.md: sim -> vision, never back); re-exported here under the name sim has always used.
+from vsrl.vision.exact import invert_pose as inverse
+
 
 def make_pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     M = np.eye(4)
@@ -29,19 +33,6 @@ def xyz_rpy_from_pose(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return M[:3, 3].copy(), np.rad2deg(pin.rpy.matrixToRpy(M[:3, :3]))
 
 
-def inverse(M: np.ndarray) -> np.ndarray:
-    R, p = M[:3, :3], M[:3, 3]
-    return make_pose(R.T, -R.T @ p)
-
-
-def to_se3(M: np.ndarray) -> pin.SE3:
-    return pin.SE3(M[:3, :3].copy(), M[:3, 3].copy())
-
-
-def from_se3(M: pin.SE3) -> np.ndarray:
-    return np.asarray(M.homogeneous)
-
-
 def pose_error(aMb: np.ndarray, aMd: np.ndarray) -> tuple[float, float]:
     """Position error [m] and geodesic orientation error [deg] between two poses."""
     dp = float(np.linalg.norm(aMb[:3, 3] - aMd[:3, 3]))
@@ -56,4 +47,4 @@ def displacement_twist(oMa: np.ndarray, oMb: np.ndarray) -> np.ndarray:
     a camera twist held for one iteration moved the camera as commanded iff this equals
     twist * dt."""
     aMb = inverse(oMa) @ oMb
-    return np.asarray(pin.log6(to_se3(aMb)).vector)
+    return np.asarray(pin.log6(pin.SE3(aMb[:3, :3].copy(), aMb[:3, 3].copy())).vector)

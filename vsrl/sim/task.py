@@ -19,7 +19,7 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from vsrl.sim import assets, poses
+from vsrl.sim import arms, assets, poses
 from vsrl.sim.plants import make_plant, site_pose
 from vsrl.sim.rendering import WristCamera
 from vsrl.sim.status import Status
@@ -32,13 +32,14 @@ PAPER_WORLD_SITE = "paper_world"
 class SceneConfig:
     """What the task needs to build and start an episode."""
 
-    plant: str = "arm"  # "arm" (UR5 in physics) or "free" (kinematic free-flying camera)
+    plant: str = "arm"  # "arm" (an arm in physics) or "free" (kinematic free-flying camera)
     target: str = "points"  # "points" (Section 6) or "blobs" (Section 7)
+    robot: str = arms.DEFAULT_ARM  # the arm of vsrl.sim.arms ("ur5", "panda"); ignored by "free"
     width: int = 640
     height: int = 480
     greyscale: bool = False
     fovy_deg: float = 45.0  # vertical field of view of the wrist camera
-    model_file: str = ""  # custom scene MJCF; "" = models/scene_<plant>_<target>.xml
+    model_file: str = ""  # custom scene MJCF; "" = the built-in scene of (plant, target, robot)
     control_dt: float = 1.0  # s, one control iteration (the paper's clock)
     physics_substeps: int = 20  # MuJoCo steps per iteration: timestep = control_dt / substeps
     remap_substeps: int = 4  # re-map the held camera twist to joint velocities every n sub-steps
@@ -52,6 +53,7 @@ class SceneConfig:
             raise ValueError(f"plant must be 'arm' or 'free', got {self.plant!r}")
         if self.target not in ("points", "blobs"):
             raise ValueError(f"target must be 'points' or 'blobs', got {self.target!r}")
+        arms.get_arm(self.robot)  # ValueError listing the known robots
         for name in ("width", "height"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 16:
@@ -66,6 +68,12 @@ class SceneConfig:
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(float(x)) for x in v):
                 raise ValueError(f"{name} must be three finite numbers, got {v!r}")
+
+
+def scene_file(config: SceneConfig):
+    """The MJCF the episode compiles: `model_file`, else the built-in scene of (plant, target,
+    robot). The arm plant's kinematics are built from this same file."""
+    return config.model_file or assets.scene_path(config.plant, config.target, config.robot)
 
 
 class ServoPhysics(dm_mujoco.Physics):
@@ -109,7 +117,8 @@ class VisualServoTask(base.Task):
     def __init__(self, config: SceneConfig, random=None):
         super().__init__(random=random)
         self.config = config
-        self.plant = make_plant(config.plant, config.mapping)
+        self.plant = make_plant(config.plant, config.mapping, scene_file=scene_file(config),
+                                robot=config.robot)
         self.camera: WristCamera | None = None
         self.status = Status.OK
         self.wMo = np.eye(4)
@@ -206,7 +215,7 @@ def make_environment(config: SceneConfig, seed: int | None = None) -> control.En
     """A dm_control Environment for the scene; its step takes a camera twist."""
     model = assets.compile_scene(config.plant, config.target, width=config.width,
                                  height=config.height, fovy_deg=config.fovy_deg,
-                                 path=config.model_file or None)
+                                 path=scene_file(config))
     # The time step follows the control period, so an iteration costs the same number of MuJoCo
     # steps on any clock. The velocity servos are integrated implicitly (implicitfast), which
     # keeps them stable and tracking at 50 ms steps (tests/test_sim_task.py).

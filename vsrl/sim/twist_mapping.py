@@ -11,6 +11,21 @@ Rules, applied in this order:
    the camera motion is kept;
 4. a joint inside `limit_margin_rad` of a position limit and commanded toward it halts the whole
    motion (JOINT_LIMIT_HALT): moving the other joints alone would bend the camera path.
+
+Redundant arms (n > 6, the 7-DOF Panda). The DLS solution is the minimum-norm one: it never
+moves the arm along its self-motion manifold on purpose, but the posture it ends in depends on
+the path, and over a long servo the elbow can wander toward a joint limit. So a bounded
+secondary motion pulls the arm toward a rest posture (the scene's `home` keyframe, the
+well-conditioned posture its IK starts from):
+
+    qdot_null = N k (q_rest - q),  N = I - J^+ J  (exact pseudo-inverse, from the SVD of J),
+
+capped to `nullspace_speed_fraction` of the joint speed limit and faded with the singularity
+scale of rule 2. J N = 0, so the camera twist is unchanged (to rounding), and with a zero twist
+|q - q_rest| never grows (d/dt |q_rest - q|^2 / 2 = -k e^T N e <= 0). It is added after the DLS
+solve and before rules 3 and 4, so the speed limit and the joint-limit halt apply to the sum.
+For n = 6 the null space is empty and the term is skipped entirely: the 6-DOF mapping is
+numerically the same as without it.
 """
 
 from __future__ import annotations
@@ -30,9 +45,12 @@ class TwistMappingConfig:
     cond_hard: float = 150.0  # condition number where the arm halts
     max_joint_speed: float = math.pi  # rad/s, every joint
     limit_margin_rad: float = math.radians(3.0)
+    nullspace_gain: float = 0.5  # 1/s, pull of a redundant arm toward its rest posture
+    nullspace_speed_fraction: float = 0.1  # cap of |qdot_null| per joint, x max_joint_speed
 
     def __post_init__(self):
-        for name in ("damping", "cond_soft", "cond_hard", "max_joint_speed", "limit_margin_rad"):
+        for name in ("damping", "cond_soft", "cond_hard", "max_joint_speed", "limit_margin_rad",
+                     "nullspace_gain", "nullspace_speed_fraction"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -40,6 +58,9 @@ class TwistMappingConfig:
             raise ValueError(f"need 1 <= cond_soft < cond_hard, got {self.cond_soft}, {self.cond_hard}")
         if self.max_joint_speed <= 0:
             raise ValueError(f"max_joint_speed must be > 0, got {self.max_joint_speed}")
+        if self.nullspace_speed_fraction > 1:
+            raise ValueError("nullspace_speed_fraction must be in [0, 1], got "
+                             f"{self.nullspace_speed_fraction}")
 
 
 @dataclass(frozen=True)
@@ -59,9 +80,29 @@ def singularity_scale(condition: float, cfg: TwistMappingConfig) -> float:
     return (cfg.cond_hard - condition) / (cfg.cond_hard - cfg.cond_soft)
 
 
+def nullspace_motion(jacobian: np.ndarray, q: np.ndarray, q_rest: np.ndarray,
+                     cfg: TwistMappingConfig) -> np.ndarray:
+    """(n,) rad/s: k (q_rest - q) projected onto the null space of the (6, n) Jacobian, capped
+    per joint to `nullspace_speed_fraction * max_joint_speed`; zeros when n <= 6."""
+    n = jacobian.shape[1]
+    if n <= 6 or cfg.nullspace_gain == 0.0 or cfg.nullspace_speed_fraction == 0.0:
+        return np.zeros(n)
+    # Rows 6.. of V^T span the kernel of a rank-6 J (the caller has ruled out singular J).
+    _, _, vt = np.linalg.svd(jacobian, full_matrices=True)
+    kernel = vt[6:]
+    qdot = kernel.T @ (kernel @ (cfg.nullspace_gain * (np.asarray(q_rest, float) - q)))
+    cap = cfg.nullspace_speed_fraction * cfg.max_joint_speed
+    peak = float(np.max(np.abs(qdot)))
+    if peak > cap:
+        qdot *= cap / peak
+    return qdot
+
+
 def map_twist(twist: np.ndarray, jacobian: np.ndarray, q: np.ndarray, lower: np.ndarray,
-              upper: np.ndarray, cfg: TwistMappingConfig) -> JointCommand:
-    """Joint velocities for a camera twist; see the module docstring for the rules."""
+              upper: np.ndarray, cfg: TwistMappingConfig,
+              q_rest: np.ndarray | None = None) -> JointCommand:
+    """Joint velocities (n,) rad/s for a camera twist (6,) m/s, rad/s; see the module docstring
+    for the rules. `q_rest`: rest posture of a redundant arm (n > 6); ignored for n <= 6."""
     n = jacobian.shape[1]
     zero = np.zeros(n)
     twist = np.asarray(twist, dtype=float)
@@ -74,6 +115,8 @@ def map_twist(twist: np.ndarray, jacobian: np.ndarray, q: np.ndarray, lower: np.
         return JointCommand(zero, Status.SINGULARITY_HALT, 0.0, condition)
     JJt = jacobian @ jacobian.T + cfg.damping**2 * np.eye(6)
     qdot = scale * (jacobian.T @ np.linalg.solve(JJt, twist))
+    if n > 6 and q_rest is not None:
+        qdot = qdot + scale * nullspace_motion(jacobian, np.asarray(q, float), q_rest, cfg)
     peak = float(np.max(np.abs(qdot)))
     if peak > cfg.max_joint_speed:
         factor = cfg.max_joint_speed / peak

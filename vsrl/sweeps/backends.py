@@ -43,7 +43,8 @@ def run_ray(jobs: list[dict], on_result, workers: int, address: str | None = Non
 
     if not jobs:
         return
-    runtime_env = {"env_vars": {"MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}}
+    # MUJOCO_GL is chosen by vsrl.sim when the worker imports it.
+    runtime_env = {"env_vars": {"OMP_NUM_THREADS": "1"}}
     if working_dir:
         runtime_env["working_dir"] = working_dir
         runtime_env["excludes"] = [".venv", "logs", ".git", "*.rrd"]

@@ -19,16 +19,11 @@ METRICS = ("iterations", "final_error_norm_px", "iterations_with_lost_features",
 
 
 def init_process() -> None:
-    """Per-process set-up: EGL rendering, and one torch thread (torch's pool fights the
-    llvmpipe renderer's threads, DESIGN.md)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    """Per-process set-up: one torch thread (torch's pool fights the llvmpipe renderer's
+    threads, DESIGN.md). EGL rendering is chosen by ``vsrl.sim`` on import."""
     import torch
 
     torch.set_num_threads(1)
-
-
-def controller_name(cfg) -> str:
-    return "ibvs" if cfg.controller.kind == "ibvs" else f"hybrid_{cfg.rl.algorithm}"
 
 
 def base_record(job: dict, **fields) -> dict:
@@ -46,22 +41,21 @@ def failed_record(job: dict, what: str, exc: BaseException) -> dict:
 def run_summarized(cfg, source: str, should_stop=lambda: False):
     """Build, run and summarise one episode of a validated config with no recording; the
     renderer and physics are released whatever happens. Returns (EpisodeResult, summary)."""
+    from vsrl import controllers
     from vsrl.build import build_episode
     from vsrl.episode import run_episode
     from vsrl.telemetry import summarize
 
-    ep = None
+    ep = build_episode(cfg, source)
     try:
-        ep = build_episode(cfg, source)
-        result = run_episode(ep, max_iterations=cfg.controller.max_iterations,
-                             should_stop=should_stop)
-        s = summarize(result.trajectory, task=cfg.task.name, controller=controller_name(cfg),
+        result = run_episode(ep.env, ep.controller, seed=cfg.run.seed, should_stop=should_stop)
+        s = summarize(result.trajectory, task=cfg.task.name, controller=controllers.label(cfg),
                       seed=cfg.run.seed, status=result.status, converged=result.converged,
                       desired_xyz_o=cfg.desired.position, desired_rpy_deg_o=cfg.desired.rpy_deg,
                       wall_time_s=result.wall_time_s)
         return result, s
     finally:
-        free_episode(ep)
+        ep.close()
 
 
 def run_point(job: dict) -> dict:
@@ -76,7 +70,9 @@ def run_point(job: dict) -> dict:
 
         cfg = load_text(job["task_text"], job["task"],
                         list(job["overrides"]) + ['run.rerun="off"', "run.figures=false"])
-        record.update(controller=controller_name(cfg), seed=cfg.run.seed)
+        from vsrl import controllers
+
+        record.update(controller=controllers.label(cfg), seed=cfg.run.seed)
         result, s = run_summarized(cfg, job["task"])
         record.update(status=result.status, converged=bool(result.converged), error="",
                       **{k: to_jsonable(s.get(k)) for k in METRICS})
@@ -87,15 +83,3 @@ def run_point(job: dict) -> dict:
     record["wall_time_s"] = time.perf_counter() - t0
     record["finished_at"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     return record
-
-
-def free_episode(ep) -> None:
-    """Release the renderer and physics now: a worker runs many episodes, and EGL contexts
-    left to the garbage collector pile up (and complain at exit)."""
-    if ep is None:
-        return
-    try:
-        ep.env.task.camera.close()
-        ep.env.physics.free()
-    except Exception:  # noqa: BLE001 - best effort
-        pass

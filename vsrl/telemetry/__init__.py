@@ -4,7 +4,7 @@ The only vsrl package that imports rerun. It receives plain numpy arrays and Pyt
 imports no other vsrl package (nor mujoco, dm_control or torch).
 """
 
-from .areas import Area, normalize_areas
+from .areas import PixelRect, normalize_areas
 from .recorder import MODES, Recorder, RerunRecorder, make_recorder
 from .summary import TABLE3_ITERATIONS, format_summary_table, summarize, to_jsonable, write_summary_json
 from .trajectory import Trajectory, read_csv
@@ -14,7 +14,7 @@ from .trajectory import Trajectory, read_csv
 __all__ = [
     "MODES",
     "TABLE3_ITERATIONS",
-    "Area",
+    "PixelRect",
     "Recorder",
     "RerunRecorder",
     "Trajectory",

@@ -1,4 +1,5 @@
-"""Labelled rectangles in the image (the grid world's areas of interest, Fig. 4 of the paper)."""
+"""Labelled pixel rectangles to draw on the image (the grid world's areas of interest, Fig. 4 of
+the paper, once `vsrl.control.Area.pixel_rect` has turned their cells into pixels)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from collections.abc import Iterable, Mapping
 from typing import NamedTuple
 
 
-class Area(NamedTuple):
+class PixelRect(NamedTuple):
     """Axis-aligned image rectangle in pixels; u is the column, v the row (v grows downward)."""
 
     label: str
@@ -24,11 +25,11 @@ class Area(NamedTuple):
         return self.v_max - self.v_min
 
 
-def normalize_areas(areas) -> list[Area]:
-    """Accept the shapes callers naturally have at hand and return a list of `Area`.
+def normalize_areas(areas) -> list[PixelRect]:
+    """Accept the shapes callers naturally have at hand and return a list of `PixelRect`.
 
     Accepted: None; a mapping label -> (u_min, v_min, u_max, v_max); or an iterable whose items
-    are `Area`, (label, u_min, v_min, u_max, v_max), (label, rect), (rect, label), or a bare rect
+    are `PixelRect`, (label, u_min, v_min, u_max, v_max), (label, rect), (rect, label), or a bare rect
     (labelled "area 1", "area 2", ... in order).
     """
     if areas is None:
@@ -41,8 +42,8 @@ def normalize_areas(areas) -> list[Area]:
     return out
 
 
-def _from_item(item, default_label: str) -> Area:
-    if isinstance(item, Area):
+def _from_item(item, default_label: str) -> PixelRect:
+    if isinstance(item, PixelRect):
         return item
     item = tuple(item)
     if len(item) == 5 and isinstance(item[0], str):
@@ -56,11 +57,11 @@ def _from_item(item, default_label: str) -> Area:
     raise ValueError(f"cannot read an area from {item!r}")
 
 
-def _make(label: str, rect: Iterable[float]) -> Area:
+def _make(label: str, rect: Iterable[float]) -> PixelRect:
     rect = tuple(float(x) for x in rect)
     if len(rect) != 4:
         raise ValueError(f"area {label!r}: expected (u_min, v_min, u_max, v_max), got {rect!r}")
     u_min, v_min, u_max, v_max = rect
     if u_max < u_min or v_max < v_min:
         raise ValueError(f"area {label!r}: max below min in {rect!r}")
-    return Area(str(label), u_min, v_min, u_max, v_max)
+    return PixelRect(str(label), u_min, v_min, u_max, v_max)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import blueprint as paths
 from .areas import normalize_areas
 from .scalar_columns import ScalarColumns
 
@@ -92,8 +93,6 @@ class RerunRecorder(Recorder):
     ):
         import rerun as rr  # deferred: importing rerun costs ~0.35 s, the "off" path should not pay it
 
-        from .blueprint import default_blueprint
-
         if mode not in ("save", "spawn"):
             raise ValueError(f"RerunRecorder mode must be 'save' or 'spawn', got {mode!r}")
         if mode == "save" and path is None:
@@ -114,7 +113,7 @@ class RerunRecorder(Recorder):
         # A private stream, not the global one: several recorders (e.g. parallel runs in tests)
         # must not write into each other's files.
         self._rec = rr.RecordingStream(app_id, recording_id=recording_id or str(uuid.uuid4()))
-        blueprint = default_blueprint()
+        blueprint = paths.default_blueprint()
         if mode == "save":
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._call(self._rec.save, self.path)
@@ -181,7 +180,6 @@ class RerunRecorder(Recorder):
         areas_px=None,
         desired_uv=None,
         target_points_w=None,
-        static_strips_w: dict | None = None,
         image_plane_distance_m: float = 0.1,
     ) -> None:
         """Log the data that does not change during the episode, as static.
@@ -189,18 +187,18 @@ class RerunRecorder(Recorder):
         image_size (w, h) [px]; fu, fv, u0, v0 [px] true intrinsics of the rendering camera;
         grid_cell_px [px] RL grid cell (drawn as lines on the image); areas_px labelled rectangles
         (see `areas.normalize_areas`); desired_uv (N, 2) [px]; target_points_w (N, 3) [m] in the
-        world frame; static_strips_w: name -> list of (K, 3) [m] polylines (table, pattern outline).
+        world frame; image_plane_distance_m [m] depth at which the viewer draws the image plane.
         """
         self._submit(self._log_setup, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv,
-                     target_points_w, static_strips_w, image_plane_distance_m)
+                     target_points_w, image_plane_distance_m)
 
     def _log_setup(self, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv, target_points_w,
-                   static_strips_w, image_plane_distance_m) -> None:
+                   image_plane_distance_m) -> None:
         rr = self._rr
         w, h = image_size
-        self._log("world", lambda: rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # MuJoCo world
+        self._log(paths.WORLD, lambda: rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # MuJoCo world
         self._log(
-            "world/camera/image",
+            paths.IMAGE,
             lambda: rr.Pinhole(
                 focal_length=[float(fu), float(fv)],
                 principal_point=[float(u0), float(v0)],
@@ -211,12 +209,12 @@ class RerunRecorder(Recorder):
             static=True,
         )
         if grid_cell_px:
-            self._log("world/camera/image/grid", lambda: rr.LineStrips2D(
+            self._log(paths.GRID, lambda: rr.LineStrips2D(
                 _grid_lines(w, h, grid_cell_px), colors=[[160, 160, 160, 90]], radii=0.5, draw_order=5.0),
                 static=True)
         areas = normalize_areas(areas_px)
         if areas:
-            self._log("world/camera/image/areas", lambda: rr.Boxes2D(
+            self._log(paths.AREAS, lambda: rr.Boxes2D(
                 mins=[[a.u_min, a.v_min] for a in areas],
                 sizes=[[a.width, a.height] for a in areas],
                 labels=[a.label for a in areas],
@@ -225,20 +223,16 @@ class RerunRecorder(Recorder):
             ), static=True)
         if desired_uv is not None:
             d = np.asarray(desired_uv, dtype=np.float32).reshape(-1, 2)
-            self._log("world/camera/image/desired", lambda: rr.Points2D(
+            self._log(paths.DESIRED, lambda: rr.Points2D(
                 d, colors=_POINT_COLORS[np.arange(len(d)) % len(_POINT_COLORS)], radii=6.0,
                 labels=[f"P{i + 1}*" for i in range(len(d))], draw_order=8.0), static=True)
         if target_points_w is not None:
             p = np.asarray(target_points_w, dtype=np.float32).reshape(-1, 3)
-            self._log("world/target", lambda: rr.Points3D(
+            self._log(paths.TARGET, lambda: rr.Points3D(
                 p, colors=_POINT_COLORS[np.arange(len(p)) % len(_POINT_COLORS)], radii=0.01,
                 labels=[f"P{i + 1}" for i in range(len(p))]), static=True)
-        for name, strips in (static_strips_w or {}).items():
-            self._log(f"world/static/{name}", lambda s=strips: rr.LineStrips3D(
-                [np.asarray(x, dtype=np.float32) for x in s], colors=[[120, 120, 120]], radii=0.003),
-                static=True)
-        self._name_series("metrics/twist/linear", ["vx [m/s]", "vy [m/s]", "vz [m/s]"])
-        self._name_series("metrics/twist/angular", ["wx [rad/s]", "wy [rad/s]", "wz [rad/s]"])
+        self._name_series(paths.TWIST_LINEAR, ["vx [m/s]", "vy [m/s]", "vz [m/s]"])
+        self._name_series(paths.TWIST_ANGULAR, ["wx [rad/s]", "wy [rad/s]", "wz [rad/s]"])
 
     def _name_series(self, entity: str, names: list[str]) -> None:
         rr = self._rr
@@ -295,32 +289,32 @@ class RerunRecorder(Recorder):
         self._call(rec.set_time, "sim_time", duration=float(t))
         if wMc is not None:
             m = np.asarray(wMc, dtype=np.float64)
-            self._log("world/camera", lambda: rr.Transform3D(translation=m[:3, 3], mat3x3=m[:3, :3]))
+            self._log(paths.CAMERA, lambda: rr.Transform3D(translation=m[:3, 3], mat3x3=m[:3, :3]))
         if image is not None and self.frames % self.image_every == 0:
-            self._log("world/camera/image", lambda: self._image(image))
+            self._log(paths.IMAGE, lambda: self._image(image))
         if uv is not None:
-            self._log("world/camera/image/features", lambda: _features(uv, visible, rr))
+            self._log(paths.FEATURES, lambda: _features(uv, visible, rr))
         if link_positions_w is not None:
             links = np.asarray(link_positions_w, dtype=np.float32)
-            self._log("world/arm", lambda: rr.LineStrips3D([links], colors=[[110, 110, 110]], radii=0.02))
+            self._log(paths.ARM, lambda: rr.LineStrips3D([links], colors=[[110, 110, 110]], radii=0.02))
         series = self._scalars
         if error_norm is not None:
-            series.add("metrics/error_norm", iteration, t, error_norm)
+            series.add(paths.ERROR_NORM, iteration, t, error_norm)
         if twist is not None:
             tw = np.asarray(twist, dtype=np.float64).reshape(6)
-            series.add("metrics/twist/linear", iteration, t, tw[:3])
-            series.add("metrics/twist/angular", iteration, t, tw[3:])
+            series.add(paths.TWIST_LINEAR, iteration, t, tw[:3])
+            series.add(paths.TWIST_ANGULAR, iteration, t, tw[3:])
         if delta is not None:
-            series.add("metrics/switching/delta", iteration, t, delta)
+            series.add(paths.DELTA, iteration, t, delta)
         if step is not None:
-            series.add("metrics/switching/step", iteration, t, step)
+            series.add(paths.STEP, iteration, t, step)
         if reward is not None and np.isfinite(reward):
-            series.add("metrics/rl/reward", iteration, t, reward)
+            series.add(paths.REWARD, iteration, t, reward)
         if q_values is not None:
             q = np.asarray(q_values, dtype=np.float64).reshape(-1)
-            if "metrics/rl/q" not in self._series_named:
-                self._name_series("metrics/rl/q", [f"Q(a{k})" for k in range(len(q))])
-            series.add("metrics/rl/q", iteration, t, q)
+            if paths.Q_VALUES not in self._series_named:
+                self._name_series(paths.Q_VALUES, [f"Q(a{k})" for k in range(len(q))])
+            series.add(paths.Q_VALUES, iteration, t, q)
 
     def _flush_scalars(self) -> None:
         rr = self._rr

@@ -26,7 +26,8 @@ def transform_points(aMb: np.ndarray, P_b: np.ndarray) -> np.ndarray:
 
 
 def invert_pose(aMb: np.ndarray) -> np.ndarray:
-    """``bMa`` from ``aMb`` (rigid transform inverse, no general matrix inversion)."""
+    """``bMa`` (4, 4) from ``aMb`` (4, 4): the rigid transform inverse, no general matrix
+    inversion. The project's only pose inverse (`vsrl.sim.poses.inverse` is this function)."""
     aMb = _check_pose(aMb, "aMb")
     R, t = aMb[:3, :3], aMb[:3, 3]
     bMa = np.eye(4)

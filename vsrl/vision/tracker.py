@@ -100,7 +100,7 @@ class PointTracker:
             to it (see the module's assumptions).
     """
 
-    def __init__(self, model_points: np.ndarray, gate_px: float = 20.0) -> None:
+    def __init__(self, model_points: np.ndarray, gate_px: float = 40.0) -> None:
         model = np.asarray(model_points, dtype=float)
         if model.ndim != 2 or model.shape[1] != 2 or len(model) < 1:
             raise ValueError(f"model_points must have shape (N, 2), N >= 1, got {model.shape}")

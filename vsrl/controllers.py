@@ -1,0 +1,107 @@
+"""The registry of controller kinds: `controller.kind` in a task config -> how to build it.
+
+A new controller is one module (the controller class, implementing
+``vsrl.control.Controller``, and a ``from_task(cfg, context)`` builder) plus one entry in
+:data:`KINDS`. The config's allowed kinds come from this table, so the schema, the CLI and
+the sweeps learn of a new kind from its entry alone. Builders are named as
+``"module:function"`` and imported on first use, so reading a config stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ControllerContext:
+    """What a builder may use besides the config: the task's geometry as the servo
+    environment measured it (``vsrl.env.ServoEnv.controller_context``).
+
+    Attributes:
+        intrinsics: the camera model the controller believes (calibration error applied).
+        uv_desired: (N, 2) desired pixels s* [px]; Z_desired: (N,) their depths [m].
+        grid, area1, area2: the NN-RL grid world and the paper's areas of interest.
+        control_dt: one control iteration [s].
+        seed: the run's seed; a builder draws its randomness from child 1 of
+            ``SeedSequence(seed)`` (child 0 is the environment's).
+        rehearse: run a learning controller's warm start (False when a checkpoint is resumed).
+    """
+
+    intrinsics: Any
+    uv_desired: np.ndarray
+    Z_desired: np.ndarray
+    grid: Any
+    area1: Any
+    area2: Any
+    control_dt: float
+    seed: int
+    rehearse: bool = True
+
+    def controller_rng(self) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence(self.seed).spawn(2)[1])
+
+
+@dataclass(frozen=True)
+class Built:
+    """A built controller and what its build reports for the summary (e.g. the warm start)."""
+
+    controller: Any
+    notes: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """One registry entry.
+
+    Attributes:
+        kind: the `controller.kind` value.
+        builder: ``"module:function"``; the function takes (TaskConfig, ControllerContext)
+            and returns :class:`Built`.
+        label: the controller's name in summaries and sweep records, from the config.
+        description: one line for error messages and docs.
+    """
+
+    kind: str
+    builder: str
+    label: Callable[[Any], str]
+    description: str
+
+    def build(self, cfg, context: ControllerContext) -> Built:
+        module, name = self.builder.split(":")
+        return getattr(importlib.import_module(module), name)(cfg, context)
+
+
+KINDS: dict[str, ControllerKind] = {
+    entry.kind: entry
+    for entry in (
+        ControllerKind("hybrid", "vsrl.control.hybrid:from_task",
+                       lambda cfg: f"hybrid_{cfg.rl.algorithm}",
+                       "the paper's two-step NN-RL / IBVS controller (Fig 3)"),
+        ControllerKind("ibvs", "vsrl.control.ibvs:from_task", lambda cfg: "ibvs",
+                       "classic image-based visual servoing (Eq 5)"),
+    )
+}
+
+
+def names() -> tuple[str, ...]:
+    return tuple(KINDS)
+
+
+def get(kind: str) -> ControllerKind:
+    try:
+        return KINDS[kind]
+    except KeyError:
+        raise ValueError(f"unknown controller kind {kind!r}; known: {', '.join(KINDS)}") from None
+
+
+def label(cfg) -> str:
+    """Name of the configured controller in summaries ("ibvs", "hybrid_q_learning", ...)."""
+    return get(cfg.controller.kind).label(cfg)
+
+
+def build(cfg, context: ControllerContext) -> Built:
+    return get(cfg.controller.kind).build(cfg, context)

@@ -1,0 +1,327 @@
+"""The servo environment: one task config's scene, features, goal, reward and termination.
+
+:class:`ServoEnv` wraps the dm_control environment of the scene (the physics task in
+``vsrl.sim.task`` moves the camera and renders) and adds what makes it a servo task:
+
+* the feature pipeline (``vsrl.vision.pipeline``): image -> measured pixels, visibility,
+  estimated depths, with the configured noise and depth errors;
+* the goal: s* and Z* measured in the image rendered at the desired pose (the paper's
+  prerecorded target image), the NN-RL grid and the areas of interest around s*;
+* the per-step reward: Eq 18 on the tracked feature's cell, towards area 1, and the error
+  norm |s - s*| (Eq 1) of every observation;
+* termination, decided here alone (:class:`ServoStep`'s ``status``).
+
+``reset(seed=...)`` seeds the environment's randomness (the pixel noise and the dm_control
+task's generator) from child 0 of ``SeedSequence(seed)``; controllers draw from child 1.
+``step(twist)`` applies a camera twist (optical frame, m/s and rad/s) for one control period.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vsrl import controllers
+from vsrl.config import ConfigError, TaskConfig
+from vsrl.control import Area, Grid, ServoObservation, error_norm
+from vsrl.control.reward import reward as eq18_reward
+from vsrl.sim import poses
+from vsrl.sim.status import Status
+from vsrl.sim.task import SceneConfig, make_environment
+from vsrl.vision import (DepthEstimator, ExactFeatures, Intrinsics, PixelNoise, PointTracker,
+                         transform_points)
+from vsrl.vision.pipeline import FeaturePipeline
+
+RUNNING = "running"
+CONVERGED = "converged"
+TARGET_LOST = "target_lost"
+MAX_ITERATIONS = "max_iterations"
+#: Statuses of the plant's step (``vsrl.sim.status.Status``): the observation that follows is
+#: not given to the controller (after physics_error it is MuJoCo's reset state).
+PLANT_FAULTS = tuple(s.label for s in Status if s != Status.OK)
+
+
+@dataclass(frozen=True)
+class ServoStep:
+    """One observation of the servo, and whether the episode ends with it.
+
+    Attributes:
+        features: what a controller sees (``ServoObservation``; ``converged`` set).
+        image: the wrist camera's image (H, W[, 3]) uint8 (black if the task renders none).
+        camera_pose: oMc (4, 4), the optical frame in the paper's world frame o.
+        joint_positions, joint_velocities: (nq,) [rad, rad/s]; empty for the free camera.
+        error_norm: |s - s*| [px] over all points, NaN unless every point is visible.
+        reward: Eq 18 for the tracked feature's move over the last step towards area 1
+            (+100 inside, +30 closer, -30 farther, 0 same); NaN at reset or while the
+            tracked feature is not visible in either observation.
+        iteration: 1 for the reset observation, k + 1 after k steps.
+        status: "running"; or why the episode ends here: "converged" (every point visible,
+            error norm under controller.tolerance_px), "target_lost" (no feature visible for
+            controller.lost_target_iterations observations in a row), "max_iterations" (the
+            budget of controller.max_iterations control iterations is spent), or a plant
+            fault (``PLANT_FAULTS``: singularity_halt, joint_limit_halt, invalid_command,
+            physics_error).
+    """
+
+    features: ServoObservation
+    image: np.ndarray
+    camera_pose: np.ndarray
+    joint_positions: np.ndarray
+    joint_velocities: np.ndarray
+    error_norm: float
+    reward: float
+    iteration: int
+    status: str = RUNNING
+
+    @property
+    def last(self) -> bool:
+        """The episode ends with this observation."""
+        return self.status != RUNNING
+
+    @property
+    def actionable(self) -> bool:
+        """A controller computes on it (and it is a trajectory row): every observation but
+        those after a plant fault or past the budget."""
+        return self.status not in PLANT_FAULTS and self.status != MAX_ITERATIONS
+
+
+def scene_config(cfg: TaskConfig, source: str = "<config>") -> SceneConfig:
+    return SceneConfig(plant=cfg.scene.plant, target=cfg.scene.target, width=cfg.scene.width,
+                       height=cfg.scene.height, greyscale=cfg.scene.greyscale,
+                       fovy_deg=cfg.scene.fovy_deg, model_file=_model_file(cfg, source),
+                       control_dt=cfg.scene.control_dt,
+                       physics_substeps=cfg.scene.physics_substeps,
+                       remap_substeps=cfg.scene.remap_substeps, start_xyz_o=cfg.start.position,
+                       start_rpy_deg=cfg.start.rpy_deg)
+
+
+def _model_file(cfg: TaskConfig, source: str) -> str:
+    """Resolve scene.model_file against the task file's folder, then the repository."""
+    name = cfg.scene.model_file
+    if not name:
+        return ""
+    from vsrl.sim.assets import MODELS_DIR
+
+    candidates = [Path(name)]
+    if not Path(name).is_absolute():
+        candidates = [Path(source).parent / name, MODELS_DIR.parent / name, Path.cwd() / name]
+    for path in candidates:
+        if path.is_file():
+            return str(path.resolve())
+    raise ConfigError("model file not found", source, "scene.model_file", name)
+
+
+class ServoEnv:
+    """The servo task of one validated config (see the module docstring).
+
+    Building it compiles the scene, renders the desired image and measures s* from it; it
+    raises ConfigError for a config the scene cannot satisfy (image larger than the
+    off-screen buffer, desired pose that does not see every point, areas leaving the grid),
+    AssetError for a model that does not load and PlantError for an unreachable start.
+    """
+
+    def __init__(self, cfg: TaskConfig, source: str = "<config>"):
+        self.config, self.source = cfg, source
+        self._env = make_environment(scene_config(cfg, source), seed=cfg.run.seed)
+        physics = self._env.physics
+        max_w, max_h = int(physics.model.vis.global_.offwidth), int(physics.model.vis.global_.offheight)
+        if cfg.scene.width > max_w or cfg.scene.height > max_h:
+            raise ConfigError(f"image size exceeds the renderer's off-screen buffer {max_w} x {max_h}",
+                              source, "scene.width x scene.height",
+                              f"{cfg.scene.width} x {cfg.scene.height}")
+        self.intrinsics = Intrinsics.from_fovy(cfg.scene.fovy_deg, cfg.scene.width, cfg.scene.height)
+        #: The camera model the controller believes (Section 6.2.1's calibration error).
+        self.intrinsics_ctrl = self.intrinsics.with_errors(*cfg.disturbances.calibration)
+        wMo = physics.paper_world_pose()
+        points_o = transform_points(poses.inverse(wMo), physics.target_points_w())
+        f = cfg.features
+        self.features = FeaturePipeline(
+            source=f.source, intrinsics=self.intrinsics, intrinsics_ctrl=self.intrinsics_ctrl,
+            points_o=points_o, tracker=PointTracker(points_o[:, :2], gate_px=f.gate_px),
+            exact=ExactFeatures(points_o, self.intrinsics),
+            noise=PixelNoise(cfg.disturbances.noise_sigma_px, self._noise_rng(cfg.run.seed)),
+            depth=DepthEstimator(cfg.depth.mode, factor=cfg.depth.factor, constant=cfg.depth.constant_m),
+            threshold=f.threshold, min_area=f.min_area_px, max_area=f.max_area_px,
+            filter_iterations=f.filter_iterations)
+        self._measure_goal()
+        # Exact features need no pixels: render only if something will show the images.
+        self.task.render_images = f.source == "pixels" or cfg.run.rerun != "off"
+        self._make_areas()
+        self._last: ServoStep | None = None
+        self._lost_for = 0
+
+    # -- construction ----------------------------------------------------------------------
+    @staticmethod
+    def _noise_rng(seed: int) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
+
+    def _measure_goal(self) -> None:
+        """s*, Z* and the desired image: rendered at the desired pose, measured noise-free."""
+        cfg = self.config
+        self.task.set_start_pose(cfg.desired.position, cfg.desired.rpy_deg)
+        ts = self._env.reset()
+        oMc_d = ts.observation["camera_pose"]
+        self.features.seed(oMc_d)
+        uv, visible, Z, _ = self.features.measure(ts.observation["image"], oMc_d, noisy=False)
+        if not np.all(visible):
+            raise ConfigError(f"the desired pose sees only {int(visible.sum())} of "
+                              f"{len(visible)} target points", self.source, "desired",
+                              cfg.desired.model_dump())
+        if not np.all(np.isfinite(Z)):
+            Z = self.features.true_depth(oMc_d) * cfg.depth.factor
+        self.uv_desired, self.Z_desired = uv, Z
+        self.desired_image = ts.observation["image"]
+        self.task.set_start_pose(cfg.start.position, cfg.start.rpy_deg)
+
+    def _make_areas(self) -> None:
+        cfg = self.config
+        self.grid = Grid(cfg.scene.width, cfg.scene.height, cfg.rl.cell_px)
+        self.tracked_index = cfg.rl.tracked_index
+        tracked = self.uv_desired[self.tracked_index]
+        self.area1 = Area.around(self.grid, tracked, cfg.rl.area1_cells)
+        self.area2 = Area.around(self.grid, tracked, cfg.rl.area2_cells)
+        for key, area in (("rl.area1_cells", self.area1), ("rl.area2_cells", self.area2)):
+            c0, r0, c1, r1 = area.bounds
+            if c0 < 0 or r0 < 0 or c1 >= self.grid.ncols or r1 >= self.grid.nrows:
+                raise ConfigError(f"the area centred on the tracked feature's desired cell "
+                                  f"{area.center} leaves the {self.grid.ncols} x {self.grid.nrows} grid",
+                                  self.source, key, list(getattr(cfg.rl, key.split(".")[1])))
+
+    def controller_context(self, rehearse: bool = True) -> controllers.ControllerContext:
+        """What a controller builder needs of this task (``vsrl.controllers``)."""
+        return controllers.ControllerContext(
+            intrinsics=self.intrinsics_ctrl, uv_desired=self.uv_desired, Z_desired=self.Z_desired,
+            grid=self.grid, area1=self.area1, area2=self.area2,
+            control_dt=self.config.scene.control_dt, seed=self.config.run.seed, rehearse=rehearse)
+
+    # -- the parts, for telemetry and benchmarks -------------------------------------------
+    @property
+    def dm_env(self):
+        """The dm_control environment (physics + task)."""
+        return self._env
+
+    @property
+    def physics(self):
+        return self._env.physics
+
+    @property
+    def task(self):
+        return self._env.task
+
+    @property
+    def n_joints(self) -> int:
+        return int(self._env.physics.model.nq)
+
+    @property
+    def max_iterations(self) -> int:
+        return self.config.controller.max_iterations
+
+    def world_camera_pose(self, step: ServoStep) -> np.ndarray:
+        """wMc (4, 4) of an observation: its camera in the MuJoCo world."""
+        return self.task.wMo @ step.camera_pose
+
+    def link_positions(self) -> np.ndarray:
+        """(K, 3) world positions of the arm's joints and the optical frame, now [m]."""
+        return self.task.plant.link_positions(self.physics)
+
+    def target_points_w(self) -> np.ndarray:
+        return self.physics.target_points_w()
+
+    def areas_px(self) -> list[tuple[str, tuple]]:
+        """The areas of interest as named pixel rectangles (figures, recorder)."""
+        return [("area 1", self.area1.pixel_rect(self.grid)), ("area 2", self.area2.pixel_rect(self.grid))]
+
+    def recorder_setup(self) -> dict:
+        """Keyword arguments of a recorder's ``log_setup`` for this task."""
+        K, cfg = self.intrinsics, self.config
+        return dict(image_size=(cfg.scene.width, cfg.scene.height), fu=K.fu, fv=K.fv, u0=K.u0,
+                    v0=K.v0, grid_cell_px=cfg.rl.cell_px, areas_px=self.areas_px(),
+                    desired_uv=self.uv_desired, target_points_w=self.target_points_w())
+
+    # -- the episode -----------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> ServoStep:
+        """Start an episode at the configured start pose; ``seed`` re-seeds the pixel noise
+        and the task's generator (None keeps their streams going)."""
+        if seed is not None:
+            self.features.noise.rng = self._noise_rng(seed)
+            self.task._random = np.random.RandomState(seed)  # dm_control keeps it private
+        ts = self._env.reset()
+        self.features.seed(ts.observation["camera_pose"])
+        self._lost_for = 0
+        self._last = self._observe(ts.observation, iteration=1, plant_status=Status.OK, previous=None)
+        return self._last
+
+    def command(self, twist: np.ndarray) -> np.ndarray:
+        """The twist (6,) the environment applies for ``twist`` in the current observation:
+        zero once the episode is over and while no feature is visible (nothing to servo on)."""
+        last = self._last
+        if last is None or last.last or last.features.n_visible == 0:
+            return np.zeros(6)
+        return np.asarray(twist, dtype=float)
+
+    def step(self, twist: np.ndarray) -> ServoStep:
+        """Apply ``command(twist)`` for one control period; the next observation."""
+        if self._last is None or self._last.last:
+            raise RuntimeError("the episode is over (or not started): call reset() first")
+        ts = self._env.step(self.command(twist))
+        plant = Status(int(ts.observation["status"]))
+        self._last = self._observe(ts.observation, self._last.iteration + 1, plant, self._last)
+        return self._last
+
+    def _observe(self, raw: dict, iteration: int, plant_status: Status,
+                 previous: ServoStep | None) -> ServoStep:
+        cfg = self.config.controller
+        oMc = raw["camera_pose"]
+        if plant_status != Status.OK or iteration > cfg.max_iterations:
+            # Not measured: no controller sees it (after physics_error it is MuJoCo's reset).
+            n = len(self.uv_desired)
+            status = plant_status.label if plant_status != Status.OK else MAX_ITERATIONS
+            features = ServoObservation(uv=np.full((n, 2), np.nan), visible=np.zeros(n, bool),
+                                        depth=np.full(n, np.nan))
+            return ServoStep(features=features, image=raw["image"], camera_pose=oMc,
+                             joint_positions=raw["joint_positions"],
+                             joint_velocities=raw["joint_velocities"], error_norm=math.nan,
+                             reward=math.nan, iteration=iteration, status=status)
+        uv, visible, Z_hat, _ = self.features.measure(raw["image"], oMc)
+        all_visible = bool(np.all(visible))
+        enorm = error_norm(uv, self.uv_desired) if all_visible else math.nan
+        converged = all_visible and enorm < cfg.tolerance_px
+        self._lost_for = 0 if visible.any() else self._lost_for + 1
+        if converged:
+            status = CONVERGED
+        elif self._lost_for >= cfg.lost_target_iterations:
+            status = TARGET_LOST
+        else:
+            status = RUNNING
+        features = ServoObservation(uv=uv, visible=visible, depth=Z_hat, converged=converged)
+        return ServoStep(features=features, image=raw["image"], camera_pose=oMc,
+                         joint_positions=raw["joint_positions"],
+                         joint_velocities=raw["joint_velocities"], error_norm=enorm,
+                         reward=self._reward(previous, features), iteration=iteration, status=status)
+
+    def _reward(self, previous: ServoStep | None, now: ServoObservation) -> float:
+        i = self.tracked_index
+        if previous is None or not (previous.features.visible[i] and now.visible[i]):
+            return math.nan
+        before = self.grid.cell_of(*map(float, previous.features.uv[i]))
+        after = self.grid.cell_of(*map(float, now.uv[i]))
+        return eq18_reward(before, after, self.area1)
+
+    def close(self) -> None:
+        """Release the renderer and the physics now (a worker runs many episodes, and EGL
+        contexts left to the garbage collector pile up)."""
+        try:
+            if self.task.camera is not None:
+                self.task.camera.close()
+            self.physics.free()
+        except Exception:  # noqa: BLE001 - best effort
+            pass
+
+    def __enter__(self) -> "ServoEnv":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
