@@ -6,6 +6,14 @@ from vsrl.episode import run_episode
 from vsrl.sim import poses
 
 
+def run(ep, max_iterations=None, **kwargs):
+    """Run a built episode (``vsrl.build.Episode``) through the one loop, with an optional
+    lower iteration budget."""
+    if max_iterations is not None:
+        ep.env.max_iterations = max_iterations
+    return run_episode(ep.env, ep.controller, seed=ep.config.run.seed, **kwargs)
+
+
 def run_config(text: str = "", overrides=(), max_iterations=None):
     extra = [] if max_iterations is None else [f"controller.max_iterations={max_iterations}"]
     cfg = load_text(text, "<test>", list(overrides) + extra + ['run.rerun="off"'])

@@ -6,11 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from servo_helpers import run_config
+from servo_helpers import run, run_config
 
 from vsrl.build import build_episode
 from vsrl.config import load_text
-from vsrl.episode import run_episode
 from vsrl.telemetry import RerunRecorder
 from vsrl.telemetry.rrd_reader import count_rows, read_scalars
 
@@ -28,7 +27,7 @@ def test_background_training_gives_the_same_run_as_training_in_the_loop():
         cfg = load_text(HYBRID, "<test>", ['run.rerun="off"', "rl.rehearsal_episodes=2",
                                            f"rl.background_training={str(background).lower()}"])
         ep = build_episode(cfg)
-        result = run_episode(ep, max_iterations=80)
+        result = run(ep, max_iterations=80)
         runs[background] = (result.trajectory.arrays(), _weights(ep), len(ep.controller.nnrl.agent.database))
     (a_bg, w_bg, n_bg), (a_fg, w_fg, n_fg) = runs[True], runs[False]
     assert n_bg == n_fg > 0
@@ -45,13 +44,13 @@ def test_exact_features_run_without_rendering_and_match_the_rendered_run(monkeyp
     renders = {"n": 0}
     real = ep.env.task.camera.render
     ep.env.task.camera.render = lambda: renders.__setitem__("n", renders["n"] + 1) or real()
-    skipped = run_episode(ep, max_iterations=40).trajectory.arrays()
+    skipped = run(ep, max_iterations=40).trajectory.arrays()
     assert renders["n"] == 0
     # With a recording the images are rendered again; the features do not change.
     cfg_rec = load_text(HYBRID, "<test>", overrides + ['run.rerun="save"'])
     ep_rec = build_episode(cfg_rec)
     assert ep_rec.env.task.render_images is True
-    rendered = run_episode(ep_rec, max_iterations=40).trajectory.arrays()
+    rendered = run(ep_rec, max_iterations=40).trajectory.arrays()
     np.testing.assert_array_equal(skipped["uv"], rendered["uv"])
 
 

@@ -35,6 +35,10 @@ def fails_with(tmp_path, capsys, overrides, *expected):
     ("rl.epsilon=1.5", ["rl.epsilon = 1.5"]),
     ("scene.wdith=640", ["scene.wdith", "unknown key"]),
     ("controller.max_iterations=1.5", ["controller.max_iterations = 1.5"]),  # wrong type
+    # cross-field checks of the settings dataclasses, reported under the config key
+    ("ibvs.adaptive={lam_0=0.01, lam_inf=0.02, slope=1.0}", ["ibvs.adaptive.lam_0 = 0.01", "lam_inf"]),
+    ('controller.kind="pbvs"', ["controller.kind = 'pbvs'", "hybrid, ibvs"]),  # kinds from the registry
+    ("rl.magnitude=[1.0, 0.0]", ["rl.magnitude = [1.0, 0.0]", "> 0"]),
 ])
 def test_bad_numbers_exit_2(tmp_path, capsys, override, expected):
     fails_with(tmp_path, capsys, [override], *expected)
@@ -60,3 +64,18 @@ def test_an_area_of_interest_outside_the_image_exits_2(tmp_path, capsys):
 ])
 def test_bad_focal_length_and_missing_model_file_exit_2(tmp_path, capsys, override, expected):
     fails_with(tmp_path, capsys, [override], *expected)
+
+
+def test_a_programming_error_is_not_reported_as_bad_input(tmp_path, capsys, monkeypatch):
+    """A ValueError from a bug while building exits 1 with its traceback, not 2 ("bad input")."""
+    import vsrl.build
+
+    def broken(*args, **kwargs):
+        raise ValueError("a bug, not the user's input")
+
+    monkeypatch.setattr(vsrl.build, "build_episode", broken)
+    out = tmp_path / "out"
+    rc = runner.main([TASK, "--out", str(out), "--quiet", "--rerun", "off"])
+    err = capsys.readouterr().err
+    assert rc == runner.EXIT_UNEXPECTED
+    assert "Traceback" in err and "a bug, not the user's input" in err and "error:" not in err

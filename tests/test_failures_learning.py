@@ -9,10 +9,9 @@ import pytest
 import torch
 
 from vsrl.build import build_episode
-from vsrl.checkpoint import learning_agent
 from vsrl.config import load_text
 from vsrl.control import QNetConfig, QNetwork
-from vsrl.episode import run_episode
+from servo_helpers import run
 
 
 
@@ -71,7 +70,7 @@ def config(plant="free", extra=""):
 
 def test_skipped_updates_are_counted_in_the_episode_result():
     ep = build_episode(config())
-    agent = learning_agent(ep.controller)
+    agent = ep.controller.learner
     real = agent._td_targets  # what every training pass calls
     calls = {"n": 0}
 
@@ -81,7 +80,7 @@ def test_skipped_updates_are_counted_in_the_episode_result():
         return y * np.nan if calls["n"] % 4 == 0 else y  # every 4th training pass is corrupt
 
     agent._td_targets = sometimes_nan
-    result = run_episode(ep, max_iterations=20)
+    result = run(ep, max_iterations=20)
     assert result.status == "max_iterations" and result.iterations == 20
     n_passes = calls["n"]  # one per iteration once the database has samples
     assert result.learning["qnet_skipped_updates"] == n_passes // 4 > 0
@@ -90,7 +89,7 @@ def test_skipped_updates_are_counted_in_the_episode_result():
 
 def test_physics_error_stops_before_the_controller_sees_the_reset_state():
     ep = build_episode(config(plant="arm"))
-    agent = learning_agent(ep.controller)
+    agent = ep.controller.learner
     seen = []
     compute = ep.controller.compute
 
@@ -109,7 +108,7 @@ def test_physics_error_stops_before_the_controller_sees_the_reset_state():
         if k == 6:  # blow up the arm during the 6th step: MuJoCo warns and resets its state
             ep.env.physics.data.qvel[0] = np.inf
 
-    result = run_episode(ep, max_iterations=50, progress=progress)
+    result = run(ep, max_iterations=50, progress=progress)
     assert result.status == "physics_error" and not result.converged
     assert result.iterations == 6 and len(seen) == 6  # no 7th compute on the reset observation
     assert max(trained) == 6  # no training pass after the fault either

@@ -12,7 +12,7 @@ from vsrl import run as runner
 from vsrl.build import build_episode
 from vsrl.config import load_text
 from vsrl.control import ControlOutput, ServoObservation
-from vsrl.episode import run_episode
+from servo_helpers import run
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -25,7 +25,7 @@ def episode(extra=""):
 
 def occlude(ep, iterations):
     """An occluder in front of the camera at the given (1-based) iterations: a blank image."""
-    measure = ep.features.measure
+    measure = ep.env.features.measure
     calls = {"k": 0}
 
     def occluded(image, oMc, noisy=True):
@@ -34,14 +34,14 @@ def occlude(ep, iterations):
             image = np.full_like(image, 255)
         return measure(image, oMc, noisy)
 
-    ep.features.measure = occluded
+    ep.env.features.measure = occluded
 
 
 def test_an_occluder_stops_the_camera_and_the_servo_recovers_when_it_goes():
     ep = episode("[controller]\nlost_target_iterations = 10\n")
     hidden = set(range(4, 10))  # 6 iterations, fewer than 10
     occlude(ep, hidden)
-    result = run_episode(ep, max_iterations=20)
+    result = run(ep, max_iterations=20)
     a = result.trajectory.arrays()
     assert result.status == "max_iterations" and result.iterations == 20
     rows = np.array(sorted(hidden)) - 1
@@ -56,7 +56,7 @@ def test_an_occluder_stops_the_camera_and_the_servo_recovers_when_it_goes():
 def test_a_long_occlusion_ends_with_target_lost():
     ep = episode("[controller]\nlost_target_iterations = 5\n")
     occlude(ep, set(range(3, 100)))
-    result = run_episode(ep, max_iterations=50)
+    result = run(ep, max_iterations=50)
     assert result.status == "target_lost" and not result.converged
     assert result.iterations == 2 + 5
     assert np.all(result.trajectory.arrays()["twist"][2:] == 0)
@@ -66,12 +66,17 @@ def test_a_twist_that_drives_the_target_out_of_view_ends_with_target_lost():
     ep = episode("[controller]\nlost_target_iterations = 4\n")
     turn = np.array([0, 0.0, 0, 0, 0.5, 0])  # 0.5 rad/s about y: ~1.1 deg per iteration
 
-    class Runaway:
+    class Runaway:  # the Controller protocol, with a command that loses the target
+        learner = None
+
+        def reset(self):
+            pass
+
         def compute(self, obs):
-            return ControlOutput(turn.copy(), True, "", {})
+            return ControlOutput(turn.copy(), True, "")
 
     ep.controller = Runaway()
-    result = run_episode(ep, max_iterations=200)
+    result = run(ep, max_iterations=200)
     a = result.trajectory.arrays()
     assert result.status == "target_lost"
     lost = ~a["visible"].any(axis=1)
@@ -105,18 +110,18 @@ def test_partial_visibility_reaches_ibvs_only_with_three_points():
     compute = ibvs.compute
     ibvs.compute = lambda obs: fed.append(obs.visible.copy()) or compute(obs)
     hybrid.step = 2
-    near = ep.uv_desired + 3.0  # inside area 2, error above the tolerance
+    near = ep.env.uv_desired + 3.0  # inside area 2, error above the tolerance
     expected = {(): "ibvs", (3,): "ibvs", (0, 2): "recovery", (0, 1, 2): "recovery"}
     for hidden, controller in expected.items():
         visible = np.ones(4, bool)
         visible[list(hidden)] = False
         uv = np.where(visible[:, None], near, np.nan)
-        out = hybrid.compute(ServoObservation(uv=uv, visible=visible, depth=ep.Z_desired.copy()))
+        out = hybrid.compute(ServoObservation(uv=uv, visible=visible, depth=ep.env.Z_desired.copy()))
         assert out.info.controller == controller, hidden
         assert out.valid and np.linalg.norm(out.twist) > 0, hidden
     assert [int(v.sum()) for v in fed] == [4, 3]
     # IBVS alone refuses fewer points than it needs instead of inverting a rank-deficient matrix.
     visible = np.array([True, True, False, False])
     out = compute(ServoObservation(uv=np.where(visible[:, None], near, np.nan), visible=visible,
-                                   depth=ep.Z_desired.copy()))
+                                   depth=ep.env.Z_desired.copy()))
     assert not out.valid and np.all(out.twist == 0)

@@ -11,7 +11,7 @@ from vsrl.sim.kinematics import ArmKinematics
 
 @pytest.fixture(scope="module")
 def kin():
-    return ArmKinematics()
+    return ArmKinematics.from_scene(assets.scene_path("arm", "points"))
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +86,17 @@ def test_ik_reaches_paper_poses_on_the_home_branch(kin, mj):
         sv = np.linalg.svd(kin.jacobian(res.q), compute_uv=False)
         assert sv[0] / sv[-1] < 30
         assert np.all(res.q > kin.lower + 0.3) and np.all(res.q < kin.upper - 0.3)
+
+
+def test_ur5_kinematics_are_the_same_from_its_arm_file_and_from_every_scene(kin):
+    """The UR5's numbers do not depend on which file Pinocchio reads: its arm file alone (what
+    vsrl used before kinematics came from the scene) and both scenes give bit-identical poses and
+    Jacobians, so every UR5 trajectory is unchanged."""
+    others = [ArmKinematics(), ArmKinematics.from_scene(assets.scene_path("arm", "blobs"))]
+    for q in random_configs(50, seed=2):
+        for other in others:
+            np.testing.assert_array_equal(other.forward(q), kin.forward(q))
+            np.testing.assert_array_equal(other.jacobian(q), kin.jacobian(q))
 
 
 def test_pose_rpy_round_trip(rng):

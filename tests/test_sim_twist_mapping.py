@@ -106,6 +106,22 @@ def test_config_validation():
         TwistMappingConfig(cond_soft=200.0, cond_hard=100.0)
     with pytest.raises(ValueError, match="max_joint_speed"):
         TwistMappingConfig(max_joint_speed=float("nan"))
+    with pytest.raises(ValueError, match="nullspace_speed_fraction"):
+        TwistMappingConfig(nullspace_speed_fraction=1.5)
+    with pytest.raises(ValueError, match="nullspace_gain"):
+        TwistMappingConfig(nullspace_gain=-1.0)
+
+
+def test_rest_posture_changes_nothing_for_six_joints(kin):
+    """The null-space rule of redundant arms is skipped for the UR5: same qdot, bit for bit."""
+    rng = np.random.default_rng(8)
+    for q in rng.uniform(-np.pi, np.pi, size=(20, 6)):
+        twist = rng.uniform(-0.05, 0.05, 6)
+        J = kin.jacobian(q)
+        a = map_twist(twist, J, q, kin.lower, kin.upper, CFG)
+        b = map_twist(twist, J, q, kin.lower, kin.upper, CFG, q_rest=rng.uniform(-1, 1, 6))
+        np.testing.assert_array_equal(a.qdot, b.qdot)
+        assert (a.status, a.scale, a.condition) == (b.status, b.scale, b.condition)
 
 
 finite = st.floats(-2.0, 2.0, allow_nan=False)

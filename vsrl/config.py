@@ -1,8 +1,14 @@
 """Task configs: a strict schema for the TOML files in tasks/, overrides and error messages.
 
-Every key is typed and range-checked; unknown keys, wrong types, NaN/infinity and out-of-range
-numbers are errors that name the key path. Angles are in degrees, lengths in metres, image
-quantities in pixels. Only `run.py` reads files; this module parses text and dicts.
+Every key is typed; unknown keys, wrong types, NaN/infinity and out-of-range numbers are errors
+(ConfigError) that name the file, the key path and the value. Each controller setting is
+declared once, in the settings dataclass that uses it (vsrl.control: IBVSConfig, NNRLConfig,
+QNetConfig, AgentConfig, HybridConfig, RehearsalConfig, ActionSet, SampleDatabase): the
+sections take their defaults from there and build those dataclasses, whose checks (cross-field
+ones such as adaptive lam_0 > lam_inf included) are reported under the config key. Scene,
+feature and run settings are checked by this schema. `controller.kind` must name an entry of
+the registry in vsrl.controllers. Angles are in degrees, lengths in metres, image quantities in
+pixels. Only `run.py` reads files; this module parses text and dicts.
 """
 
 from __future__ import annotations

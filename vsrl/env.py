@@ -150,6 +150,8 @@ class ServoEnv:
         # Exact features need no pixels: render only if something will show the images.
         self.task.render_images = f.source == "pixels" or cfg.run.rerun != "off"
         self._make_areas()
+        #: The iteration budget (``controller.max_iterations``; a benchmark may lower it).
+        self.max_iterations = cfg.controller.max_iterations
         self._last: ServoStep | None = None
         self._lost_for = 0
 
@@ -215,10 +217,6 @@ class ServoEnv:
     def n_joints(self) -> int:
         return int(self._env.physics.model.nq)
 
-    @property
-    def max_iterations(self) -> int:
-        return self.config.controller.max_iterations
-
     def world_camera_pose(self, step: ServoStep) -> np.ndarray:
         """wMc (4, 4) of an observation: its camera in the MuJoCo world."""
         return self.task.wMo @ step.camera_pose
@@ -275,7 +273,7 @@ class ServoEnv:
                  previous: ServoStep | None) -> ServoStep:
         cfg = self.config.controller
         oMc = raw["camera_pose"]
-        if plant_status != Status.OK or iteration > cfg.max_iterations:
+        if plant_status != Status.OK or iteration > self.max_iterations:
             # Not measured: no controller sees it (after physics_error it is MuJoCo's reset).
             n = len(self.uv_desired)
             status = plant_status.label if plant_status != Status.OK else MAX_ITERATIONS

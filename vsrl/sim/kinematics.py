@@ -51,7 +51,13 @@ class ArmKinematics:
         with tempfile.TemporaryDirectory() as tmp:
             flat = Path(tmp) / (path.stem + "_flat.xml")
             flat.write_text(xml)
-            self.model = pin.buildModelFromMJCF(str(flat))
+            try:
+                self.model = pin.buildModelFromMJCF(str(flat))
+            except (ValueError, RuntimeError) as err:
+                raise assets.AssetError(
+                    f"{path}: Pinocchio cannot read the scene ({err}); a scene for the arm plant "
+                    "may hold no joints but the arm's, between the world and its optical "
+                    "frame") from err
         self.data = self.model.createData()
         self.source = path
         if not self.model.existFrame(frame):
@@ -62,6 +68,11 @@ class ArmKinematics:
         self.upper = self.model.upperPositionLimit.copy()
         self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
         self.check_matches(mj_model)
+        chain = list(self.model.supports[self.model.frames[self.frame_id].parentJoint])[1:]
+        if chain != list(range(1, self.model.njoints)):
+            raise assets.AssetError(
+                f"{path}: joints {self.joint_names} are not all on the chain from the world to "
+                f"the optical frame {frame!r}; the arm plant's qpos must be the arm's joints")
 
     @classmethod
     def from_scene(cls, scene_file: str | Path, frame: str = OPTICAL_FRAME) -> ArmKinematics:
@@ -78,7 +89,7 @@ class ArmKinematics:
             raise assets.AssetError(
                 f"{self.source}: Pinocchio's joints {self.joint_names} (nq {self.nq}) are not "
                 f"MuJoCo's qpos {names} (nq {mj_model.nq}); a scene for the arm plant may "
-                "contain only the arm's hinge joints")
+                "hold no joints but the arm's hinges, between the world and its optical frame")
 
     def forward(self, q: np.ndarray) -> np.ndarray:
         """wMc (4x4) of the optical frame at joint positions q (rad)."""

@@ -45,8 +45,8 @@ class TwistMappingConfig:
     cond_hard: float = 150.0  # condition number where the arm halts
     max_joint_speed: float = math.pi  # rad/s, every joint
     limit_margin_rad: float = math.radians(3.0)
-    nullspace_gain: float = 0.5  # 1/s, pull of a redundant arm toward its rest posture
-    nullspace_speed_fraction: float = 0.1  # cap of |qdot_null| per joint, x max_joint_speed
+    nullspace_gain: float = 0.1  # 1/s, pull of a redundant arm toward its rest posture
+    nullspace_speed_fraction: float = 0.05  # cap of |qdot_null| per joint, x max_joint_speed
 
     def __post_init__(self):
         for name in ("damping", "cond_soft", "cond_hard", "max_joint_speed", "limit_margin_rad",
