@@ -23,7 +23,7 @@ FAST = ["--quiet", "--no-figures", "--set", 'scene.plant="free"', "--set", "rl.r
 
 def test_sigint_stops_the_run_and_writes_every_output(tmp_path):
     out = tmp_path / "out"
-    env = dict(os.environ, MUJOCO_GL="egl")
+    env = dict(os.environ)  # vsrl.sim chooses EGL in the child
     proc = subprocess.Popen([sys.executable, "-m", "vsrl.run", TASK, "--out", str(out), *FAST,
                              "--rerun", "save", "--max-iterations", "100000",
                              "--set", "controller.tolerance_px=0.001",

@@ -4,12 +4,14 @@ redundant DLS mapping's null-space rule, and kinematics taken from a custom scen
 
 import re
 import shutil
+from pathlib import Path
 
 import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
 
+from test_sim_kinematics import mujoco_optical_pose as optical_pose
 from vsrl.sim import arms, assets, poses
 from vsrl.sim.kinematics import ArmKinematics
 from vsrl.sim.status import Status
@@ -35,13 +37,6 @@ def mj():
     return model, mujoco.MjData(model)
 
 
-def optical_pose(model, data, q):
-    data.qpos[:] = q
-    mujoco.mj_kinematics(model, data)
-    sid = model.site("optical_frame").id
-    return poses.make_pose(data.site_xmat[sid].reshape(3, 3), data.site_xpos[sid])
-
-
 def paper_world(model, data):
     mujoco.mj_forward(model, data)
     sid = model.site("paper_world").id
@@ -56,7 +51,7 @@ def test_registry_names_the_arms_and_rejects_unknown_ones():
     assert arms.known_arms() == ["panda", "ur5"]
     with pytest.raises(ValueError, match="known robots: \\['panda', 'ur5'\\]"):
         arms.get_arm("kuka")
-    with pytest.raises(ValueError, match="known robots"):
+    with pytest.raises(ValueError, match="robot must be one of"):
         SceneConfig(robot="kuka")
     assert assets.scene_path("arm", "blobs", "panda") == PANDA.scene_path("blobs")
     assert assets.scene_path("free", "points", "panda") == assets.scene_path("free", "points")
@@ -316,3 +311,18 @@ def test_scene_with_joints_besides_the_arm_is_refused(tmp_path, joint):
     path = custom_scene(tmp_path, extra_joint)
     with pytest.raises(assets.AssetError, match="optical frame"):
         ArmKinematics.from_scene(path)
+
+
+@pytest.mark.parametrize("task,start", [("6_1_1_ideal_qlearning", "Table 1"),
+                                        ("6_2_1_calibration", "Table 2")])
+def test_the_hybrid_servos_the_panda_to_convergence_from_the_paper_starts(task, start):
+    """scene.robot = "panda" on the Section 6 tasks (exact features, so no render: fast). From
+    Table 2 only two points are in view, so the hybrid's NN-RL step must bring them in first."""
+    from servo_helpers import run_config
+
+    text = (Path(__file__).resolve().parents[1] / "tasks" / f"{task}.toml").read_text()
+    result, arrays, dp, dr = run_config(text, ['scene.robot="panda"', 'features.source="exact"'])
+    print(f"\n{start}: {result.status} after {result.iterations} iterations, "
+          f"final error {dp * 1e3:.2f} mm / {dr:.3f} deg")
+    assert result.status == "converged", result.status
+    assert result.iterations < 1500 and dp < 0.01

@@ -19,11 +19,12 @@ import math
 import tomllib
 from typing import Annotated, Any, Literal
 
+import numpy as np
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vsrl import controllers
-from vsrl.control._checks import SettingError
+from vsrl.checks import SettingError
 from vsrl.control.actions import ActionSet
 from vsrl.control.agents import AgentConfig
 from vsrl.control.database import SampleDatabase
@@ -32,11 +33,11 @@ from vsrl.control.ibvs import AdaptiveGain, IBVSConfig
 from vsrl.control.nnrl import NNRLConfig
 from vsrl.control.qnet import QNetConfig
 from vsrl.control.rehearsal import RehearsalConfig
+from vsrl.sim.task import SceneConfig
+from vsrl.vision import DepthEstimator, PixelNoise, PointTracker
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Unit = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
 PositiveInt = Annotated[int, Field(gt=0)]
 Vec3 = tuple[Finite, Finite, Finite]
 
@@ -48,6 +49,11 @@ def _default(cls, name: str):
     """The default of a settings dataclass field: each controller setting has its default
     (and its range check) in the dataclass that uses it, and the schema takes it from there."""
     return {f.name: f for f in dataclasses.fields(cls)}[name].default
+
+
+def _arg(cls, name: str):
+    """The default of a constructor argument (for settings a class takes as arguments)."""
+    return inspect.signature(cls).parameters[name].default
 
 
 def _deg(rad) -> float:
@@ -79,27 +85,43 @@ class TaskSection(Section):
     description: str = ""
 
 
+_SCENE = {f.name: f.default for f in dataclasses.fields(SceneConfig)}
+
+
 class SceneSection(Section):
-    plant: Literal["arm", "free"] = "arm"  # UR5 in physics, or the paper's free-flying camera
-    target: Literal["points", "blobs"] = "points"
-    width: Annotated[int, Field(ge=16)] = 640
-    height: Annotated[int, Field(ge=16)] = 480
-    greyscale: bool = False
-    fovy_deg: Annotated[float, Field(gt=0, lt=180, allow_inf_nan=False)] = 45.0  # sets the focal length
-    # One control iteration [s]. The paper's clock (README, "The paper's time base"): its NN-RL
-    # actions are per second (1 deg/s, 1-1.5 cm/s) and its IBVS gain per iteration, and its
-    # figures put step 1 at t = 6 s and Table 3's first 10 iterations at ~1 deg of rotation
+    """The scene (vsrl.sim.task.SceneConfig declares and checks each key)."""
+
+    plant: str = _SCENE["plant"]  # "arm" (an arm in physics) or "free" (the paper's free-flying camera)
+    target: str = _SCENE["target"]  # "points" (Section 6) or "blobs" (Section 7)
+    robot: str = _SCENE["robot"]  # the arm of plant "arm": "ur5" or "panda" (vsrl.sim.arms)
+    width: int = _SCENE["width"]
+    height: int = _SCENE["height"]
+    greyscale: bool = _SCENE["greyscale"]
+    fovy_deg: float = _SCENE["fovy_deg"]  # vertical field of view, in (0, 180): sets the focal length
+    # One control iteration [s], in (0, 10]. The paper's clock (README, "The paper's time base"):
+    # its NN-RL actions are per second (1 deg/s, 1-1.5 cm/s) and its IBVS gain per iteration, and
+    # its figures put step 1 at t = 6 s and Table 3's first 10 iterations at ~1 deg of rotation
     # each, so one iteration is 1 s. 0.04 s (the camera's 25 fps) is the real-time variant.
-    control_dt: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 1.0
+    control_dt: float = _SCENE["control_dt"]
     # MuJoCo steps per control iteration: the physics time step is control_dt / physics_substeps
     # (1 s / 20 = 0.05 s, 0.04 s / 20 = 2 ms), so a long control period costs no more physics.
-    physics_substeps: Annotated[int, Field(ge=1, le=10000)] = 20
+    physics_substeps: int = _SCENE["physics_substeps"]
     # The arm's camera twist is re-mapped to joint velocities every this many sub-steps, as a
     # Cartesian velocity interface holds the twist (not the joint speeds) over the period.
-    remap_substeps: PositiveInt = 4
-    # A custom MJCF scene instead of models/scene_<plant>_<target>.xml ("" = built-in). It must
-    # name its parts as the built-in scenes do (wrist_camera, optical_frame, paper_world, point_i).
-    model_file: str = ""
+    remap_substeps: int = _SCENE["remap_substeps"]
+    # A custom MJCF scene instead of the built-in one of (plant, target, robot). It must name
+    # its parts as the built-in scenes do (wrist_camera, optical_frame, paper_world, point_i);
+    # the arm's kinematics are read from this same file.
+    model_file: str = _SCENE["model_file"]
+
+    def build(self, start: "PoseSection", model_file: str | None = None) -> SceneConfig:
+        """The scene starting at ``start``; ``model_file`` resolved (defaults to the key's text)."""
+        return SceneConfig(plant=self.plant, target=self.target, robot=self.robot, width=self.width,
+                           height=self.height, greyscale=self.greyscale, fovy_deg=self.fovy_deg,
+                           model_file=self.model_file if model_file is None else model_file,
+                           control_dt=self.control_dt, physics_substeps=self.physics_substeps,
+                           remap_substeps=self.remap_substeps, start_xyz_o=start.position,
+                           start_rpy_deg=start.rpy_deg)
 
 
 class PoseSection(Section):
@@ -114,20 +136,20 @@ class FeaturesSection(Section):
     threshold: Annotated[float, Field(gt=0, lt=255, allow_inf_nan=False)] | None = 60.0
     min_area_px: Positive = 4.0
     max_area_px: Positive = 20000.0
-    gate_px: Positive = 40.0  # tracker gating distance
+    gate_px: float = _arg(PointTracker, "gate_px")  # tracker gating distance [px], > 0
     # Moving average of the measured pixels over this many iterations (1 = raw measurements),
     # applied before every controller alike: a noise filter of the measurement.
     filter_iterations: PositiveInt = 1
 
 
 class DepthSection(Section):
-    mode: Literal["true", "pnp", "constant"] = "true"
-    constant_m: Positive = 0.5  # depth used by mode "constant"
-    factor: Positive = 1.0  # modelling error: Z_hat = factor * Z (paper: 3 and 0.3)
+    mode: str = "true"  # true | pnp | constant (vsrl.vision.depth)
+    constant_m: float = _arg(DepthEstimator, "constant")  # depth used by mode "constant" [m]
+    factor: float = _arg(DepthEstimator, "factor")  # modelling error: Z_hat = factor * Z (paper: 3 and 0.3)
 
 
 class DisturbancesSection(Section):
-    noise_sigma_px: NonNegative = 0.0  # white noise on measured pixel coordinates
+    noise_sigma_px: float = 0.0  # white noise on measured pixel coordinates [px], >= 0
     # Factors on the controller's (fu, fv, u0, v0); the paper's error is (1.05, 0.95, 1.10, 0.90).
     calibration: tuple[Positive, Positive, Positive, Positive] = (1.0, 1.0, 1.0, 1.0)
 
@@ -157,13 +179,12 @@ class IBVSSection(Section):
                           translation_only=self.translation_only)
 
 
-_DB = inspect.signature(SampleDatabase).parameters
 
 
 class DatabaseSection(Section):
-    capacity: int = _DB["capacity"].default  # Tables 1-2: 550
-    threshold: float = _DB["threshold"].default  # resemblance threshold of Eq 17
-    weights: tuple[float, float, float] = tuple(_DB[k].default for k in ("w_e1", "w_e2", "w_e3"))
+    capacity: int = _arg(SampleDatabase, "capacity")  # Tables 1-2: 550
+    threshold: float = _arg(SampleDatabase, "threshold")  # resemblance threshold of Eq 17
+    weights: tuple[float, float, float] = tuple(_arg(SampleDatabase, k) for k in ("w_e1", "w_e2", "w_e3"))
 
     def build(self) -> dict:
         """Keyword arguments of SampleDatabase (grid shape and action count come from the task)."""
@@ -251,7 +272,7 @@ class RunSection(Section):
 class TaskConfig(Section):
     task: TaskSection = TaskSection()
     scene: SceneSection = SceneSection()
-    start: PoseSection = PoseSection(position=(0.688, -0.7, -0.5), rpy_deg=(5.0, -5.0, 5.0))
+    start: PoseSection = PoseSection(position=_SCENE["start_xyz_o"], rpy_deg=_SCENE["start_rpy_deg"])
     desired: PoseSection = PoseSection(position=(0.8, -0.6, 0.0), rpy_deg=(0.0, 0.0, 0.0))
     features: FeaturesSection = FeaturesSection()
     depth: DepthSection = DepthSection()
@@ -261,8 +282,8 @@ class TaskConfig(Section):
     rl: RLSection = RLSection()
     run: RunSection = RunSection()
 
-    @model_validator(mode="after")
-    def _cross_checks(self) -> "TaskConfig":
+    def cross_check(self) -> None:
+        """Checks across sections (after each setting passed its own); ValueError naming keys."""
         if self.features.min_area_px >= self.features.max_area_px:
             raise ValueError("features.min_area_px must be below features.max_area_px")
         cols, rows = self.scene.width // self.rl.cell_px, self.scene.height // self.rl.cell_px
@@ -275,7 +296,6 @@ class TaskConfig(Section):
                 raise ValueError(f"rl.{key} = {[w, h]} is larger than the {cols} x {rows} grid")
         if self.rl.tracked_index > 3:
             raise ValueError("rl.tracked_index must index one of the target's 4 points (0-3)")
-        return self
 
 
 DEFAULTS: dict = TaskConfig().model_dump(mode="json", exclude_none=True)
@@ -297,10 +317,11 @@ def _lookup(raw: dict, loc: tuple) -> Any:
     return node
 
 
-#: The controller settings the schema builds, checked by building them: (config key prefix,
+#: The settings the schema builds, checked by building them: (config key prefix,
 #: builder, dataclass field -> config key where the names differ). The dataclasses hold each
 #: setting's range check (and cross-field checks such as adaptive lam_0 > lam_inf) once.
 _BUILDS = (
+    ("scene", lambda c: c.scene.build(c.start), {}),  # first: IBVS's dt is scene.control_dt
     ("ibvs", lambda c: c.ibvs.build(c.scene.control_dt), {"max_angular": "max_angular_deg"}),
     ("rl.network", lambda c: c.rl.network.build(), {}),
     ("rl.database", lambda c: SampleDatabase(**c.rl.database.build()),
@@ -312,6 +333,11 @@ _BUILDS = (
     ("rl", lambda c: c.rl.rehearsal_config(),
      {"episodes": "rehearsal_episodes", "max_steps": "rehearsal_max_steps"}),
     ("controller", lambda c: c.controller.hybrid_config(), {}),
+    ("features", lambda c: PointTracker(np.zeros((1, 2)), gate_px=c.features.gate_px), {}),
+    ("depth", lambda c: DepthEstimator(c.depth.mode, factor=c.depth.factor, constant=c.depth.constant_m),
+     {"constant": "constant_m"}),
+    ("disturbances", lambda c: PixelNoise(c.disturbances.noise_sigma_px, np.random.default_rng(0)),
+     {"sigma_px": "noise_sigma_px"}),
 )
 
 
@@ -328,6 +354,10 @@ def _check_settings(cfg: TaskConfig, raw: dict, source: str) -> None:
             if value is None:  # a default: report it as the schema holds it
                 value = _lookup(cfg.model_dump(), tuple(key.split(".")))
             raise ConfigError(err.requirement, source, key, value) from None
+    try:
+        cfg.cross_check()
+    except ValueError as err:
+        raise ConfigError(str(err), source) from None
 
 
 def validate(raw: dict, source: str = "<config>") -> TaskConfig:

@@ -89,13 +89,7 @@ class ServoStep:
 
 
 def scene_config(cfg: TaskConfig, source: str = "<config>") -> SceneConfig:
-    return SceneConfig(plant=cfg.scene.plant, target=cfg.scene.target, width=cfg.scene.width,
-                       height=cfg.scene.height, greyscale=cfg.scene.greyscale,
-                       fovy_deg=cfg.scene.fovy_deg, model_file=_model_file(cfg, source),
-                       control_dt=cfg.scene.control_dt,
-                       physics_substeps=cfg.scene.physics_substeps,
-                       remap_substeps=cfg.scene.remap_substeps, start_xyz_o=cfg.start.position,
-                       start_rpy_deg=cfg.start.rpy_deg)
+    return cfg.scene.build(cfg.start, _model_file(cfg, source))
 
 
 def _model_file(cfg: TaskConfig, source: str) -> str:

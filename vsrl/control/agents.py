@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _checks
+from vsrl import checks as _checks
 from .database import Sample, SampleDatabase
 from .qnet import QNetwork
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import _checks
+from vsrl import checks as _checks
 
 Cell = tuple[int, int]
 

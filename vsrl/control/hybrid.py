@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _checks
+from vsrl import checks as _checks
 from .gridworld import Area
 from .ibvs import IBVS, saturate
 from .nnrl import NNRLController

@@ -19,7 +19,7 @@ import numpy as np
 from vsrl.vision.camera import Intrinsics
 from vsrl.vision.interaction import MODES, estimate_interaction_matrix
 
-from . import _checks
+from vsrl import checks as _checks
 from .observation import ControlInfo, ControlOutput, IBVSInfo, ServoObservation
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _checks
+from vsrl import checks as _checks
 from .actions import ActionSet
 from .agents import NNAgent
 from .database import Sample

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from . import _checks
+from vsrl import checks as _checks
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ import numpy as np
 
 from vsrl.vision import Intrinsics, pixel_interaction_matrix
 
-from . import _checks
+from vsrl import checks as _checks
 from .database import Sample
 from .gridworld import Area, Cell
 from .nnrl import NNRLController

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from . import _checks
+from vsrl import checks as _checks
 from .gridworld import Area, Cell
 
 

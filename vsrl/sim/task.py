@@ -1,8 +1,11 @@
-"""The dm_control task: action = camera twist, observation = wrist image + arm state.
+"""The physics layer of the servo task, as a dm_control task: action = camera twist,
+observation = wrist image + arm state + camera pose + plant status.
 
-Style of dm_control's suite: the Physics subclass only reads state out, the Task resets the
-episode, applies the action through the plant and builds observations. Controllers never see
-this module; `run.py` hands them plain arrays.
+Style of dm_control's suite: the Physics subclass only reads state out; the Task resets the
+episode, applies the action through the plant (the arm's DLS mapping or the free camera) and
+builds observations. Features, the goal, the reward (Eq 18) and the servo's termination are
+``vsrl.env.ServoEnv``'s, which wraps this environment; its reward here is therefore 0, and its
+only termination is a physics error. Controllers never see this module.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
+from vsrl import checks as _checks
 from vsrl.sim import arms, assets, poses
 from vsrl.sim.plants import make_plant, site_pose
 from vsrl.sim.rendering import WristCamera
@@ -49,25 +53,24 @@ class SceneConfig:
     mapping: TwistMappingConfig = field(default_factory=TwistMappingConfig)
 
     def __post_init__(self):
-        if self.plant not in ("arm", "free"):
-            raise ValueError(f"plant must be 'arm' or 'free', got {self.plant!r}")
-        if self.target not in ("points", "blobs"):
-            raise ValueError(f"target must be 'points' or 'blobs', got {self.target!r}")
-        arms.get_arm(self.robot)  # ValueError listing the known robots
-        for name in ("width", "height"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 16:
-                raise ValueError(f"{name} must be an integer >= 16, got {v!r}")
-        if not (math.isfinite(self.control_dt) and self.control_dt > 0):
-            raise ValueError(f"control_dt must be > 0, got {self.control_dt!r}")
-        for name in ("physics_substeps", "remap_substeps"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        # The scene's settings are declared and checked here once; vsrl.config reports a
+        # SettingError under the config key of the same name (scene.<name>).
+        _checks.choice("plant", self.plant, ("arm", "free"))
+        _checks.choice("target", self.target, ("points", "blobs"))
+        _checks.choice("robot", self.robot, tuple(arms.known_arms()))
+        _checks.integer("width", self.width, 16)
+        _checks.integer("height", self.height, 16)
+        _checks.boolean("greyscale", self.greyscale)
+        _checks.in_range("fovy_deg", self.fovy_deg, 0.0, 180.0, high_open=True)
+        _checks.in_range("control_dt", self.control_dt, 0.0, 10.0)
+        _checks.integer("physics_substeps", self.physics_substeps, 1)
+        if self.physics_substeps > 10000:
+            raise _checks.SettingError("physics_substeps", self.physics_substeps, "must be <= 10000")
+        _checks.integer("remap_substeps", self.remap_substeps, 1)
         for name in ("start_xyz_o", "start_rpy_deg"):
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(float(x)) for x in v):
-                raise ValueError(f"{name} must be three finite numbers, got {v!r}")
+                raise _checks.SettingError(name, v, "must be three finite numbers")
 
 
 def scene_file(config: SceneConfig):
@@ -202,7 +205,7 @@ class VisualServoTask(base.Task):
         return self._blank
 
     def get_reward(self, physics) -> float:
-        # The learning controllers compute their own reward (Eq 18) from the image.
+        # Rewards need the measured features: ServoEnv computes Eq 18 from them.
         return 0.0
 
     def get_termination(self, physics):

@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from vsrl import checks as _checks
+
 from .camera import Intrinsics
 
 MODES = ("true", "pnp", "constant")
@@ -83,12 +85,9 @@ class DepthEstimator:
     """
 
     def __init__(self, mode: str, factor: float = 1.0, constant: float = 0.5) -> None:
-        if mode not in MODES:
-            raise ValueError(f"unknown depth mode {mode!r}, expected one of {MODES}")
-        if not (np.isfinite(factor) and factor > 0):
-            raise ValueError(f"factor must be positive and finite, got {factor!r}")
-        if not (np.isfinite(constant) and constant > 0):
-            raise ValueError(f"constant must be positive and finite, got {constant!r}")
+        _checks.choice("mode", mode, MODES)
+        _checks.positive("factor", factor)
+        _checks.positive("constant", constant)
         self.mode = mode
         self.factor = float(factor)
         self.constant = float(constant)

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from vsrl import checks as _checks
+
 
 class PixelNoise:
     """Additive i.i.d. Gaussian noise on measured pixel coordinates.
@@ -16,9 +18,7 @@ class PixelNoise:
     """
 
     def __init__(self, sigma_px: float, rng: np.random.Generator) -> None:
-        if not (isinstance(sigma_px, (int, float, np.floating, np.integer))
-                and math.isfinite(sigma_px) and sigma_px >= 0):
-            raise ValueError(f"sigma_px must be finite and >= 0, got {sigma_px!r}")
+        _checks.non_negative("sigma_px", sigma_px)
         if not isinstance(rng, np.random.Generator):
             raise ValueError("rng must be a numpy.random.Generator")
         self.sigma_px = float(sigma_px)

@@ -24,6 +24,8 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from vsrl import checks as _checks
+
 _BIG = 1e12  # cost of a forbidden (gated-out) pairing
 
 
@@ -106,8 +108,7 @@ class PointTracker:
             raise ValueError(f"model_points must have shape (N, 2), N >= 1, got {model.shape}")
         if not np.all(np.isfinite(model)):
             raise ValueError("model_points must be finite")
-        if not (np.isfinite(gate_px) and gate_px > 0):
-            raise ValueError(f"gate_px must be positive and finite, got {gate_px!r}")
+        _checks.positive("gate_px", gate_px)
         self.model_points = model
         self.gate_px = float(gate_px)
         n = len(model)

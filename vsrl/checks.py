@@ -1,6 +1,7 @@
-"""Validation helpers of the control settings: each check raises :class:`SettingError`,
-which names the setting, the value and the requirement, so the task config
-(`vsrl.config`) can report it under the config key the setting came from."""
+"""Validation helpers of the settings dataclasses (control, vision, sim): each check raises
+:class:`SettingError`, which names the setting, the value and the requirement, so the task
+config (`vsrl.config`) can report it under the config key the setting came from. No imports
+from vsrl: every layer may use it."""
 
 from __future__ import annotations
 
@@ -57,6 +58,15 @@ def choice(name: str, value: object, options: tuple[str, ...]) -> str:
     if value not in options:
         raise SettingError(name, value, f"must be one of {options}")
     return str(value)
+
+
+def in_range(name: str, value: object, low: float, high: float, *, low_open=True, high_open=False) -> float:
+    """A finite number in the interval from ``low`` to ``high`` (open or closed at each end)."""
+    v = real(name, value)
+    if (v <= low if low_open else v < low) or (v >= high if high_open else v > high):
+        lo, hi = "(" if low_open else "[", ")" if high_open else "]"
+        raise SettingError(name, value, f"must be in {lo}{low:g}, {high:g}{hi}")
+    return v
 
 
 def boolean(name: str, value: object) -> bool:
