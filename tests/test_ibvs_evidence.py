@@ -1,5 +1,8 @@
 """IBVS in closed loop (issue 3 point 6): on the arm with rendered features, on the free camera
-with exact features (textbook exponential decay), and under each disturbance of Section 6."""
+with exact features (textbook exponential decay), and on the arm under each disturbance of
+Section 6 alone. The disturbance runs use the exact projection (no render: 5 s instead of 80 s
+for the five); the rendered pipeline under the disturbances is covered by the task regressions
+(6_1_2, 6_2_*, and 6_3_ibvs with all three at once)."""
 
 import numpy as np
 import pytest
@@ -47,7 +50,8 @@ DISTURBANCES = {
 @pytest.mark.parametrize("name", sorted(DISTURBANCES))
 def test_ibvs_converges_under_each_disturbance(name):
     extra, tol = DISTURBANCES[name]
-    result, arrays, dp, dr = run_config(overrides=IBVS + extra + [f"controller.tolerance_px={tol}"],
+    result, arrays, dp, dr = run_config(overrides=IBVS + extra + [f"controller.tolerance_px={tol}",
+                                                                  'features.source="exact"'],
                                         max_iterations=3000)
     print(f"{name}: {result.status} after {result.iterations} iterations, "
           f"pose error {dp * 1000:.1f} mm / {dr:.2f} deg")
