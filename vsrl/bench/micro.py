@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .common import machine
+from .common import machine, prepare_process
 from .timing import time_calls
 
 W, H = 640, 480
@@ -124,6 +124,7 @@ def time_blobs(repeats: int) -> tuple[float, int]:
 def run_micro_benchmark(frames: int = 100, appends: int = 2000, blob_repeats: int = 200,
                         out_dir: Path | None = None) -> MicroReport:
     """All three figures; the recording goes to `out_dir` (default: a temporary folder)."""
+    prepare_process()  # the same process set-up as the other benchmarks (one torch thread)
     with tempfile.TemporaryDirectory(prefix="vsrl-micro-") as tmp:
         call_ms, frame_ms, mb = time_recorder(frames, Path(out_dir or tmp))
     blobs_ms, found = time_blobs(blob_repeats)
