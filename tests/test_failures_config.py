@@ -37,7 +37,7 @@ def fails_with(tmp_path, capsys, overrides, *expected):
     ("controller.max_iterations=1.5", ["controller.max_iterations = 1.5"]),  # wrong type
     # cross-field checks of the settings dataclasses, reported under the config key
     ("ibvs.adaptive={lam_0=0.01, lam_inf=0.02, slope=1.0}", ["ibvs.adaptive.lam_0 = 0.01", "lam_inf"]),
-    ('controller.kind="pbvs"', ["controller.kind = 'pbvs'", "hybrid, ibvs"]),  # kinds from the registry
+    ('controller.kind="kalman"', ["controller.kind = 'kalman'", "hybrid, ibvs"]),  # kinds from the registry
     ("rl.magnitude=[1.0, 0.0]", ["rl.magnitude = [1.0, 0.0]", "> 0"]),
 ])
 def test_bad_numbers_exit_2(tmp_path, capsys, override, expected):

@@ -256,6 +256,9 @@ class ControllerSection(Section):
     tolerance_px: float = _default(HybridConfig, "tolerance_px")  # stop when the error norm is under this
     max_iterations: PositiveInt = 2000
     lost_target_iterations: PositiveInt = 50  # iterations with no feature before target_lost
+    # A trained policy (vsrl.train) for kind "policy": its JSON description, relative to the
+    # task file's folder or the repository.
+    policy: str = ""
 
     def hybrid_config(self) -> HybridConfig:
         return HybridConfig(tolerance_px=self.tolerance_px)

@@ -24,22 +24,28 @@ class ControllerContext:
     Attributes:
         intrinsics: the camera model the controller believes (calibration error applied).
         uv_desired: (N, 2) desired pixels s* [px]; Z_desired: (N,) their depths [m].
+        points_o: (N, 3) the target's points in the paper's world frame o [m] (the object
+            model a pose estimate, e.g. PnP, needs).
         grid, area1, area2: the NN-RL grid world and the paper's areas of interest.
         control_dt: one control iteration [s].
         seed: the run's seed; a builder draws its randomness from child 1 of
             ``SeedSequence(seed)`` (child 0 is the environment's).
         rehearse: run a learning controller's warm start (False when a checkpoint is resumed).
+        source: the task file the config came from ("<config>" if none): relative paths in
+            the config (e.g. controller.policy) resolve against its folder.
     """
 
     intrinsics: Any
     uv_desired: np.ndarray
     Z_desired: np.ndarray
+    points_o: np.ndarray
     grid: Any
     area1: Any
     area2: Any
     control_dt: float
     seed: int
     rehearse: bool = True
+    source: str = "<config>"
 
     def controller_rng(self) -> np.random.Generator:
         return np.random.default_rng(np.random.SeedSequence(self.seed).spawn(2)[1])

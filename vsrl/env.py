@@ -190,8 +190,9 @@ class ServoEnv:
         """What a controller builder needs of this task (``vsrl.controllers``)."""
         return controllers.ControllerContext(
             intrinsics=self.intrinsics_ctrl, uv_desired=self.uv_desired, Z_desired=self.Z_desired,
-            grid=self.grid, area1=self.area1, area2=self.area2,
-            control_dt=self.config.scene.control_dt, seed=self.config.run.seed, rehearse=rehearse)
+            points_o=self.features.points_o, grid=self.grid, area1=self.area1, area2=self.area2,
+            control_dt=self.config.scene.control_dt, seed=self.config.run.seed, rehearse=rehearse,
+            source=self.source)
 
     # -- the parts, for telemetry and benchmarks -------------------------------------------
     @property
