@@ -1,5 +1,6 @@
-"""`python -m vsrl.bench loop|learning|timebase|micro [options]`; see `vsrl.bench.loop`,
-`vsrl.bench.learning`, `vsrl.bench.timebase` and `vsrl.bench.micro`."""
+"""`python -m vsrl.bench loop|learning|timebase|micro|controllers [options]`; see
+`vsrl.bench.loop`, `vsrl.bench.learning`, `vsrl.bench.timebase`, `vsrl.bench.micro` and
+`vsrl.bench.controllers`."""
 
 from __future__ import annotations
 
@@ -46,7 +47,12 @@ def parse_args(argv):
 
 
 def main(argv=None) -> int:
-    args = parse_args(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["controllers"]:  # a study with its own options (vsrl.bench.controllers)
+        from .controllers import main as controllers_main
+
+        return controllers_main(argv[1:])
+    args = parse_args(argv)
     if args.which == "timebase":
         from .timebase import format_reports, run_timebase_benchmark
 

@@ -1,0 +1,328 @@
+"""The controller bench: every controller kind over the same starts and disturbances.
+
+`python -m vsrl.bench controllers [--seeds N] [--backend local|ray] [--workers W] [--out DIR]
+[--policy NAME=PATH ...] [--max-iterations K] [--only NAME ...] [--pixels] [--set KEY=VALUE ...]`
+
+Start sets: Table 1's start, Table 2's, and N random starts drawn around each (uniform within
++-5 cm per axis and +-5 deg per roll/pitch/yaw angle; the draw is seeded by `--draw-seed` and
+stored in OUT/starts.json). Disturbances: none (tolerance 1 px), and Section 6.3's (noise
+sigma 10 px, the calibration error, Z_hat = 0.3 Z; tolerance 30 px, as tasks/6_3_*.toml). Each
+episode runs `vsrl.sweeps.worker.run_point` (the one episode loop) on the arm with the exact
+projection of the four points plus the pixel noise (no render, as the robustness sweep:
+`--pixels` renders instead), run seed = index of the start in its set.
+
+Controllers (`CONTROLLERS`): IBVS with the current / desired / mean interaction matrix, IBVS
+with an adaptive gain, PBVS, the hybrid with Q-learning and with SARSA, and trained policies
+(`--policy dqn=policies/dqn.json`: `controller.kind = "policy"`). A controller whose kind is
+not registered in `vsrl.controllers`, or a policy without a file, is left out and listed.
+
+Outputs in OUT (default logs/bench/controllers): results.jsonl (one record per episode,
+resumable: a finished episode is not run again), starts.json, controllers.md (one table per
+disturbance: success rate, iterations median [IQR] over the successes, final position /
+orientation error, camera path length, fewest visible points, halts) and controllers.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from vsrl.sweeps.spec import Point, override, task_digest
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+BASE_TASK = REPO_ROOT / "tasks" / "6_1_1_ideal_qlearning.toml"
+
+#: name -> config overrides; the kind must be registered in vsrl.controllers.
+CONTROLLERS: dict[str, list[str]] = {
+    "ibvs_current": ['controller.kind="ibvs"', 'ibvs.interaction="current"'],
+    "ibvs_desired": ['controller.kind="ibvs"', 'ibvs.interaction="desired"'],
+    "ibvs_mean": ['controller.kind="ibvs"', 'ibvs.interaction="mean"'],
+    # ViSP-style: 0.008 per iteration far away (Table 1's gain), 5x that near the goal.
+    "ibvs_adaptive": ['controller.kind="ibvs"',
+                      "ibvs.adaptive={lam_0 = 0.04, lam_inf = 0.008, slope = 0.0001}"],
+    "pbvs": ['controller.kind="pbvs"'],
+    "hybrid_q_learning": ['controller.kind="hybrid"', 'rl.algorithm="q_learning"'],
+    "hybrid_sarsa": ['controller.kind="hybrid"', 'rl.algorithm="sarsa"'],
+}
+
+#: Section 6's starts (paper frame o): position [m], roll/pitch/yaw [deg].
+STARTS = {"table1": ((0.688, -0.7, -0.5), (5.0, -5.0, 5.0)),
+          "table2": ((0.6, -0.41, -0.5), (5.0, 40.0, -5.0))}
+
+DISTURBANCES: dict[str, list[str]] = {
+    "none": ["controller.tolerance_px=1.0"],
+    "6.3": ["disturbances.noise_sigma_px=10.0", "disturbances.calibration=[1.05, 0.95, 1.10, 0.90]",
+            "depth.factor=0.3", "controller.tolerance_px=30.0"],
+}
+HALTS = ("joint_limit_halt", "singularity_halt")
+
+
+def draw_starts(n: int, seed: int) -> dict[str, list[tuple[list[float], list[float]]]]:
+    """Start sets: each paper start alone, and n draws around it (+-5 cm, +-5 deg, uniform)."""
+    rng = np.random.default_rng(seed)
+    sets: dict[str, list] = {}
+    for name, (pos, rpy) in STARTS.items():
+        sets[name] = [(list(pos), list(rpy))]
+    for name, (pos, rpy) in STARTS.items():
+        dp = rng.uniform(-0.05, 0.05, size=(n, 3))
+        dr = rng.uniform(-5.0, 5.0, size=(n, 3))
+        sets[f"{name}_near"] = [([round(float(x), 6) for x in np.add(pos, a)],
+                                 [round(float(x), 6) for x in np.add(rpy, b)]) for a, b in zip(dp, dr)]
+    return sets
+
+
+def available_controllers(policies: dict[str, str], only: list[str] | None = None):
+    """(name -> overrides) of the controllers that can run here, and (name, why) of the rest."""
+    from vsrl import controllers
+
+    chosen, skipped = {}, []
+    table = dict(CONTROLLERS)
+    for name, path in policies.items():
+        table[name] = ['controller.kind="policy"', override("controller.policy", str(path))]
+    for name, ov in table.items():
+        if only and name not in only:
+            continue
+        kind = ov[0].split("=", 1)[1].strip('"')
+        if kind not in controllers.KINDS:
+            skipped.append((name, f"controller kind {kind!r} is not registered"))
+        elif kind == "policy" and not Path(policies[name]).is_file():
+            skipped.append((name, f"policy file {policies[name]} not found"))
+        else:
+            chosen[name] = ov
+    return chosen, skipped
+
+
+def make_points(ctrls: dict[str, list[str]], starts: dict, *, max_iterations: int,
+                pixels: bool, extra: list[str] = ()) -> list[Point]:
+    common = [f"controller.max_iterations={max_iterations}", 'run.rerun="off"', "run.figures=false",
+              f'features.source="{"pixels" if pixels else "exact"}"']
+    points = []
+    for dist, dist_ov in DISTURBANCES.items():
+        for set_name, poses in starts.items():
+            for i, (pos, rpy) in enumerate(poses):
+                for name, ov in ctrls.items():
+                    labels = {"controller": name, "start_set": set_name, "start": i, "disturbance": dist}
+                    ovs = (*common, *ov, *dist_ov, override("start.position", pos),
+                           override("start.rpy_deg", rpy), f"run.seed={i}", *extra)
+                    points.append(Point(labels=labels, task=str(BASE_TASK.relative_to(REPO_ROOT)),
+                                        overrides=tuple(ovs)))
+    return points
+
+
+def jobs_for(points: list[Point], done_ids: set[str]) -> tuple[list[dict], set[str]]:
+    text = BASE_TASK.read_text()
+    digest = task_digest(text)
+    jobs, ids = [], set()
+    for pt in points:
+        rid = pt.run_id(digest)
+        ids.add(rid)
+        if rid not in done_ids:
+            jobs.append({"id": rid, "labels": pt.labels, "task": str(BASE_TASK), "task_text": text,
+                         "overrides": list(pt.overrides)})
+    return jobs, ids
+
+
+# -- statistics and outputs --------------------------------------------------------------------
+def _median_iqr(values) -> tuple[float, float, float]:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return (np.nan, np.nan, np.nan)
+    return tuple(float(x) for x in np.percentile(v, [50, 25, 75]))
+
+
+def group(records: list[dict]) -> dict:
+    """(disturbance, start_set, controller) -> metrics over its episodes."""
+    cells: dict[tuple, list[dict]] = {}
+    for r in records:
+        lab = r["labels"]
+        cells.setdefault((lab["disturbance"], lab["start_set"], lab["controller"]), []).append(r)
+    out = {}
+    for key, rs in cells.items():
+        ok = [r for r in rs if r.get("converged")]
+        out[key] = {
+            "n": len(rs), "success": len(ok),
+            "iterations": _median_iqr([r.get("iterations") for r in ok]),
+            "position_mm": _median_iqr([1e3 * r["final_position_error_m"] for r in rs
+                                        if r.get("final_position_error_m") is not None])[0],
+            "orientation_deg": _median_iqr([r.get("final_orientation_error_deg") for r in rs])[0],
+            "path_m": _median_iqr([r.get("camera_path_length_m") for r in ok])[0],
+            "min_visible": min((r.get("min_visible_features") for r in rs
+                                if r.get("min_visible_features") is not None), default=None),
+            "halts": sum(r.get("status") in HALTS for r in rs),
+            "errors": sum(r.get("status") == "error" for r in rs),
+        }
+    return out
+
+
+def _f(x, spec="{:.0f}") -> str:
+    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else spec.format(x)
+
+
+def markdown(records: list[dict], *, starts: dict, skipped, meta: dict) -> str:
+    stats = group(records)
+    ctrl_order = list(dict.fromkeys(r["labels"]["controller"] for r in records))
+    set_order = list(starts)
+    lines = [f"# Controller bench ({meta['date']})", "",
+             f"`python -m vsrl.bench controllers --seeds {meta['seeds']}` — {meta['machine']}; "
+             f"commit {meta['commit']}; {len(records)} episodes; features: {meta['features']}; "
+             f"iteration budget {meta['max_iterations']}.", "",
+             "Start sets: `table1`, `table2` (the paper's starts) and `*_near` "
+             f"({meta['seeds']} starts drawn within +-5 cm and +-5 deg of each, draw seed "
+             f"{meta['draw_seed']}, listed in starts.json). Success = converged (error norm under "
+             "1 px without disturbance, 30 px under 6.3's). Iterations: median [IQR] over the "
+             "successes; errors: median final position / orientation error over all episodes; "
+             "path: median camera path length of the successes; min vis: fewest points in view "
+             "in any episode; halts: joint-limit or singularity halts.", ""]
+    for dist in DISTURBANCES:
+        lines += [f"## Disturbance: {dist}", "",
+                  "| controller | start set | success | iterations | pos. error mm | orient. error deg "
+                  "| path m | min vis | halts |", "|---|---|---|---|---|---|---|---|---|"]
+        for c in ctrl_order:
+            for s in set_order:
+                st = stats.get((dist, s, c))
+                if st is None:
+                    continue
+                med, q1, q3 = st["iterations"]
+                its = "-" if not np.isfinite(med) else f"{med:.0f} [{q1:.0f}, {q3:.0f}]"
+                err = f" ({st['errors']} errors)" if st["errors"] else ""
+                lines.append(f"| {c} | {s} | {st['success']}/{st['n']}{err} | {its} | "
+                             f"{_f(st['position_mm'], '{:.1f}')} | {_f(st['orientation_deg'], '{:.2f}')} | "
+                             f"{_f(st['path_m'], '{:.3f}')} | {_f(st['min_visible'])} | {st['halts']} |")
+        lines.append("")
+    if skipped:
+        lines += ["Not run: " + "; ".join(f"{n} ({why})" for n, why in skipped) + ".", ""]
+    return "\n".join(lines)
+
+
+def figure(records: list[dict], starts: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stats = group(records)
+    ctrls = list(dict.fromkeys(r["labels"]["controller"] for r in records))
+    sets = list(starts)
+    fig, axes = plt.subplots(2, len(DISTURBANCES), figsize=(6 * len(DISTURBANCES), 7), squeeze=False)
+    width = 0.8 / max(1, len(sets))
+    x = np.arange(len(ctrls))
+    for col, dist in enumerate(DISTURBANCES):
+        for j, s in enumerate(sets):
+            rate = [stats[(dist, s, c)]["success"] / stats[(dist, s, c)]["n"] if (dist, s, c) in stats
+                    else np.nan for c in ctrls]
+            its = [stats[(dist, s, c)]["iterations"] if (dist, s, c) in stats else (np.nan,) * 3
+                   for c in ctrls]
+            med = np.array([t[0] for t in its])
+            err = np.array([[t[0] - t[1] for t in its], [t[2] - t[0] for t in its]])
+            axes[0, col].bar(x + j * width, rate, width, label=s)
+            axes[1, col].bar(x + j * width, med, width, yerr=np.nan_to_num(err), capsize=2, label=s)
+        for row, title in enumerate(("success rate", "iterations to converge (median, IQR)")):
+            ax = axes[row, col]
+            ax.set_title(f"{title}, disturbance {dist}")
+            ax.set_xticks(x + width * (len(sets) - 1) / 2, ctrls, rotation=35, ha="right", fontsize=8)
+            ax.grid(axis="y", alpha=0.3)
+        axes[0, col].set_ylim(0, 1.05)
+        axes[1, col].set_ylim(bottom=0)
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO_ROOT, text=True,
+                              capture_output=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m vsrl.bench controllers",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=20, help="random starts drawn around each paper start")
+    p.add_argument("--draw-seed", type=int, default=0, help="seed of the start draw")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", type=Path, default=REPO_ROOT / "logs" / "bench" / "controllers")
+    p.add_argument("--policy", action="append", default=[], metavar="NAME=PATH",
+                   help="a trained policy (vsrl.train) to bench as NAME")
+    p.add_argument("--only", action="append", default=[], metavar="NAME", help="bench only these controllers")
+    p.add_argument("--max-iterations", type=int, default=4000)
+    p.add_argument("--pixels", action="store_true", help="rendered features instead of the exact projection")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a config override for every episode (after the bench's own)")
+    p.add_argument("--quiet", action="store_true")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    from tqdm import tqdm
+
+    from vsrl.bench.common import machine, prepare_process
+    from vsrl.sweeps import results as res
+
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    if args.seeds < 0 or args.workers < 1 or args.max_iterations < 1:
+        print("error: --seeds must be >= 0, --workers and --max-iterations >= 1", file=sys.stderr)
+        return 2
+    policies = {}
+    for item in args.policy:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            print(f"error: --policy {item!r} is not NAME=PATH", file=sys.stderr)
+            return 2
+        policies[name] = str(Path(path).resolve())
+    prepare_process()
+    ctrls, skipped = available_controllers(policies, args.only or None)
+    if not ctrls:
+        print("error: no controller to bench" + "".join(f"\n  {n}: {w}" for n, w in skipped), file=sys.stderr)
+        return 2
+    starts = draw_starts(args.seeds, args.draw_seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "starts.json").write_text(json.dumps({"draw_seed": args.draw_seed, "sets": starts}, indent=1))
+    points = make_points(ctrls, starts, max_iterations=args.max_iterations, pixels=args.pixels,
+                         extra=args.overrides)
+    done = {r["id"] for r in res.read_records(args.out) if r.get("status") not in ("error", None)}
+    jobs, ids = jobs_for(points, done)
+    log = res.ResultLog(args.out)
+    bar = tqdm(total=len(jobs), disable=args.quiet, unit="ep", desc="controllers", dynamic_ncols=True)
+
+    def on_result(record: dict) -> None:
+        if record.get("status") != "interrupted":
+            log.append(record)
+        bar.update(1)
+
+    code = 0
+    try:
+        if args.backend == "local":
+            from vsrl.sweeps.backends import run_local
+
+            run_local(jobs, on_result, args.workers)
+        else:
+            from vsrl.sweeps.backends import run_ray
+
+            run_ray(jobs, on_result, args.workers)
+    except KeyboardInterrupt:
+        code = 130
+        print("\ninterrupted: finished episodes are saved; the same command resumes", file=sys.stderr)
+    finally:
+        bar.close()
+        log.close()
+    records = [r for r in res.read_records(args.out) if r["id"] in ids]
+    meta = {"date": _dt.date.today().isoformat(), "machine": machine(), "commit": _commit(),
+            "seeds": args.seeds, "draw_seed": args.draw_seed, "max_iterations": args.max_iterations,
+            "features": "rendered pixels" if args.pixels else "exact projection + pixel noise"}
+    (args.out / "controllers.md").write_text(markdown(records, starts=starts, skipped=skipped, meta=meta))
+    if records:
+        figure(records, starts, args.out / "controllers.png")
+    if not args.quiet:
+        print(f"{len(records)} episodes; table: {args.out / 'controllers.md'}")
+    return code
