@@ -47,8 +47,9 @@ def test_the_schema_takes_its_controller_kinds_from_the_registry():
         load_text('[controller]\nkind = "no_such_kind"\n')
 
 
-@pytest.mark.parametrize("kind", controllers.names())
+@pytest.mark.parametrize("kind", [k for k in controllers.names() if k != "policy"])
 def test_every_registered_kind_builds_a_controller_of_the_protocol(kind):
+    """(The "policy" kind needs a trained policy file: tests/test_train.py builds it.)"""
     from vsrl.build import build_episode
 
     cfg = load_text("", "<test>", [f'controller.kind="{kind}"', 'scene.plant="free"',
@@ -57,7 +58,7 @@ def test_every_registered_kind_builds_a_controller_of_the_protocol(kind):
     ep = build_episode(cfg)
     try:
         assert isinstance(ep.controller, Controller)
-        assert (ep.controller.learner is None) == (kind == "ibvs")
+        assert (ep.controller.learner is None) == (kind != "hybrid")
         assert controllers.label(cfg)
     finally:
         ep.close()

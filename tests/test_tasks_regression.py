@@ -27,10 +27,17 @@ EXPECTED = {
     "6_3_hybrid_realtime": (1065, True, 21),
     "6_3_ibvs": (1106, True, None),
     "6_3_ibvs_realtime": (1106, True, None),
+    "6_3_pbvs": (1161, True, None),  # PBVS (not in the paper) under the 6.3 disturbances
     "7_1_experiment1": (172, True, 8),
     "7_2_experiment2": (330, False, 43),  # one blob visible at the start
 }
 MARGIN = 1.10
+
+
+def controller_of(name: str) -> str:
+    import tomllib
+
+    return tomllib.loads((TASKS / f"{name}.toml").read_text()).get("controller", {}).get("kind", "hybrid")
 
 
 def test_every_task_has_a_documented_outcome():
@@ -49,7 +56,7 @@ def test_scenario_reaches_its_documented_outcome(name):
     assert result.status == "converged"
     if keep_visible:
         assert lost == 0
-    if "ibvs" not in name:
+    if controller_of(name) == "hybrid":
         delta, step = arrays["delta"], arrays["step"]
         assert delta[0] == 1, "NN-RL drives step 1"
         # On the paper's clock one action moves the feature half a cell per iteration, so

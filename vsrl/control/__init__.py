@@ -11,14 +11,14 @@ from .gridworld import Area, Grid, distance
 from .hybrid import HybridConfig, HybridController
 from .ibvs import IBVS, AdaptiveGain, IBVSConfig, saturate
 from .nnrl import NNRLConfig, NNRLController
-from .observation import (ControlInfo, ControlOutput, Controller, IBVSInfo, NNRLInfo, RecoveryInfo,
-                          ServoObservation, error_norm)
+from .observation import (ControlInfo, ControlOutput, Controller, IBVSInfo, NNRLInfo, PBVSInfo,
+                          RecoveryInfo, ServoObservation, error_norm)
 from .qnet import QNetConfig, QNetwork
 from .reward import RewardConfig, reward
 
 __all__ = [
     "ActionSet", "AdaptiveGain", "AgentConfig", "Area", "ControlInfo", "ControlOutput", "Controller",
-    "Grid", "HybridConfig", "IBVSInfo", "NNRLInfo", "RecoveryInfo",
+    "Grid", "HybridConfig", "IBVSInfo", "NNRLInfo", "PBVSInfo", "RecoveryInfo",
     "HybridController", "IBVS", "IBVSConfig", "NNAgent", "NNQLearning", "NNRLConfig",
     "NNRLController", "NNSarsa", "QNetConfig", "QNetwork", "RewardConfig", "Sample",
     "SampleDatabase", "ServoObservation", "distance", "error_norm", "reward", "saturate",

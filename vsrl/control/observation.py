@@ -90,6 +90,30 @@ class IBVSInfo:
 
 
 @dataclass(frozen=True)
+class PBVSInfo:
+    """Diagnostics of one PBVS iteration (``vsrl.control.pbvs``), from the estimated poses.
+
+    Attributes:
+        translation_error: |c*t_c| [m], the camera centre's distance to the desired one
+            (scaled by the modelling error, as the controller sees it; NaN if not computed).
+        rotation_error_deg: theta of c*R_c [deg] (NaN if not computed).
+        error_norm: |s - s*| [px] over the visible points (NaN if none).
+        lam: the gain of this iteration (per iteration; NaN if not computed).
+        n_points: points PnP used.
+        saturation: the factor the gain was scaled by to respect the bounds (1 = not saturated).
+        reprojection_px: RMS reprojection error [px] of the current PnP fit (NaN if none).
+    """
+
+    translation_error: float = math.nan
+    rotation_error_deg: float = math.nan
+    error_norm: float = math.nan
+    lam: float = math.nan
+    n_points: int = 0
+    saturation: float = 1.0
+    reprojection_px: float = math.nan
+
+
+@dataclass(frozen=True)
 class NNRLInfo:
     """Diagnostics of one NN-RL iteration (Algorithm 1).
 
@@ -121,7 +145,7 @@ class ControlInfo:
     """What a controller reports each iteration (the trajectory's and the recorder's columns).
 
     Attributes:
-        controller: who produced the twist: "ibvs" | "nnrl" | "recovery" | "none".
+        controller: who produced the twist: "ibvs" | "nnrl" | "recovery" | "pbvs" | "none".
         step: the hybrid's step (1 centring, 2 approach); 2 for IBVS alone (the paper's
             baseline is step 2 throughout).
         delta: 1 while NN-RL drives (the paper's switching signal), else 0.
@@ -129,7 +153,7 @@ class ControlInfo:
         action: index of the NN-RL action applied, -1 if none.
         reward: Eq 18 reward of a sample completed this iteration, NaN if none.
         q_values: (n_actions,) Q-values in ``state`` before this iteration's pass, or None.
-        ibvs, nnrl, recovery: the active sub-controller's own diagnostics (None otherwise).
+        ibvs, nnrl, recovery, pbvs: the active sub-controller's own diagnostics (None otherwise).
     """
 
     controller: str = "none"
@@ -142,6 +166,7 @@ class ControlInfo:
     ibvs: IBVSInfo | None = None
     nnrl: NNRLInfo | None = None
     recovery: RecoveryInfo | None = None
+    pbvs: PBVSInfo | None = None
 
 
 @dataclass
