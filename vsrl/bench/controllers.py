@@ -6,7 +6,7 @@
 Start sets: Table 1's start, Table 2's, and N random starts drawn around each (uniform within
 +-5 cm per axis and +-5 deg per roll/pitch/yaw angle; the draw is seeded by `--draw-seed` and
 stored in OUT/starts.json). Disturbances: none (tolerance 1 px), and Section 6.3's (noise
-sigma 10 px, the calibration error, Z_hat = 0.3 Z; tolerance 30 px, as tasks/6_3_*.toml). Each
+sigma 10 px, the calibration error, PnP depths times 0.3; tolerance 30 px, as tasks/6_3_*.toml). Each
 episode runs `vsrl.sweeps.worker.run_point` (the one episode loop) on the arm with the exact
 projection of the four points plus the pixel noise (no render, as the robustness sweep:
 `--pixels` renders instead), run seed = index of the start in its set.
@@ -57,8 +57,9 @@ STARTS = {"table1": ((0.688, -0.7, -0.5), (5.0, -5.0, 5.0)),
 
 DISTURBANCES: dict[str, list[str]] = {
     "none": ["controller.tolerance_px=1.0"],
+    # as tasks/6_3_*.toml: depths from PnP on the measured points, scaled by 0.3
     "6.3": ["disturbances.noise_sigma_px=10.0", "disturbances.calibration=[1.05, 0.95, 1.10, 0.90]",
-            "depth.factor=0.3", "controller.tolerance_px=30.0"],
+            'depth.mode="pnp"', "depth.factor=0.3", "controller.tolerance_px=30.0"],
 }
 HALTS = ("joint_limit_halt", "singularity_halt")
 
