@@ -89,6 +89,8 @@ KINDS: dict[str, ControllerKind] = {
                        "the paper's two-step NN-RL / IBVS controller (Fig 3)"),
         ControllerKind("ibvs", "vsrl.control.ibvs:from_task", lambda cfg: "ibvs",
                        "classic image-based visual servoing (Eq 5)"),
+        ControllerKind("policy", "vsrl.control.policy:from_task", lambda cfg: "policy",
+                       "a trained deep-RL policy (vsrl.train) named by controller.policy"),
         ControllerKind("pbvs", "vsrl.control.pbvs:from_task", lambda cfg: "pbvs",
                        "position-based visual servoing on the PnP pose, straight-line variant"),
     )

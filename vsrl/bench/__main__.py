@@ -36,6 +36,12 @@ def parse_args(argv):
     timebase = sub.add_parser("timebase", help="iteration cost and twist tracking per clock")
     timebase.add_argument("--iterations", type=int, default=200)
     timebase.add_argument("--json", type=Path, help="also write the report as JSON here")
+    gym = sub.add_parser("gym", help="Gymnasium env.step against a vsrl.run iteration")
+    gym.add_argument("--task", type=Path, help="default tasks/6_3_ibvs.toml")
+    gym.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    gym.add_argument("--iterations", type=int, default=300)
+    gym.add_argument("--repeats", type=int, default=3)
+    gym.add_argument("--json", type=Path, help="also write the report as JSON here")
     micro = sub.add_parser("micro", help="recorder frame, trajectory append, blob detection")
     micro.add_argument("--frames", type=int, default=100, help="recorder frames")
     micro.add_argument("--json", type=Path, help="also write the report as JSON here")
@@ -59,6 +65,12 @@ def main(argv=None) -> int:
         reports = run_timebase_benchmark(args.iterations)
         print(format_reports(reports))
         payload = [r.__dict__ for r in reports]
+    elif args.which == "gym":
+        from .gym import DEFAULT_TASK as GYM_TASK, run_gym_benchmark
+
+        r = run_gym_benchmark(args.task or GYM_TASK, args.overrides, args.iterations, args.repeats)
+        print(r.format())
+        payload = {**r.__dict__, "ratio": r.ratio}
     elif args.which == "micro":
         from .micro import run_micro_benchmark
 

@@ -1,0 +1,176 @@
+"""Deep-RL baselines (vsrl.train, vsrl.policies) and the policy controller (vsrl.control.policy):
+DQN beats a random policy at reaching area 1, saved policies reload in plain torch
+(weights_only) and drive vsrl.run with the SB3 model's own deterministic actions, and bad
+policy files exit 2 naming the file."""
+
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vsrl import policies, run as vsrl_run, train
+from vsrl.control import ServoObservation
+from vsrl.envs import observations
+
+REPO = Path(__file__).resolve().parents[1]
+TASK = REPO / "tasks" / "6_1_1_ideal_qlearning.toml"
+FAST = ['scene.plant="free"', 'features.source="exact"']
+DQN_ENV = dict(observation="grid", action="discrete", reward="eq18", goal="area1")
+EPISODE_STEPS = 60
+
+
+@pytest.fixture(scope="module")
+def dqn(tmp_path_factory):
+    """A DQN trained on the grid state toward area 1 from the Table 1 start, saved."""
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    model, env, episodes, wall = train.train("dqn", TASK, steps=6000, seed=0, overrides=FAST,
+                                             env_kwargs=DQN_ENV, episode_steps=EPISODE_STEPS)
+    out = tmp_path_factory.mktemp("dqn")
+    path = policies.save(out / "policy.json", model, "dqn",
+                         {"env": {**DQN_ENV, "max_steps": EPISODE_STEPS},
+                          "task": {"name": "6_1_1_ideal_qlearning", "file": str(TASK), "overrides": FAST},
+                          "action_map": env.unwrapped.actions.describe()})
+    yield model, env, path, time.perf_counter() - t0
+    env.close()
+
+
+def _successes(env, act, episodes=10):
+    wins = 0
+    for k in range(episodes):
+        obs, _ = env.reset(seed=k)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(act(obs))
+            done = term or trunc
+        wins += info["is_success"]
+    return wins
+
+
+def test_dqn_reaches_area1_more_often_than_a_random_policy(dqn):
+    model, env, _, seconds = dqn
+    assert seconds < 60
+    trained = _successes(env, lambda o: model.predict(o, deterministic=True)[0])
+    env.action_space.seed(0)
+    random = _successes(env, lambda o: env.action_space.sample())
+    print(f"DQN {trained}/10, random {random}/10, training {seconds:.1f} s")
+    assert trained > random
+
+
+def test_saved_policy_reloads_with_weights_only_and_matches_sb3(dqn):
+    model, _, path, _ = dqn
+    state = torch.load(policies.weights_path(path), weights_only=True)
+    assert all(isinstance(v, torch.Tensor) for v in state.values())
+    desc, net = policies.load(path)
+    assert desc["algorithm"] == "dqn" and desc["network"]["hidden"] == [64, 64]
+    assert desc["observation_space"]["shape"] == [3] and desc["action_space"] == {"type": "discrete", "n": 4}
+    x = np.random.default_rng(0).uniform(0, 1, size=(200, 3)).astype(np.float32)
+    with torch.no_grad():
+        q_sb3 = model.q_net(torch.as_tensor(x)).numpy()
+    np.testing.assert_allclose(np.stack([net.outputs(o) for o in x]), q_sb3, rtol=1e-6, atol=1e-6)
+    assert [net.act(o) for o in x] == [int(model.predict(o, deterministic=True)[0]) for o in x]
+
+
+def test_vsrl_run_with_the_policy_takes_the_sb3_models_actions(dqn, tmp_path):
+    model, env, path, _ = dqn
+    out = tmp_path / "run"
+    code = vsrl_run.main([str(TASK), "--set", 'controller.kind="policy"',
+                          "--set", f'controller.policy="{path}"', *sum((["--set", o] for o in FAST), []),
+                          "--rerun", "off", "--no-figures", "--quiet", "--max-iterations", "30",
+                          "--out", str(out)])
+    assert code in (0, 3)
+    rows = list(csv.DictReader((out / "trajectory.csv").open()))
+    assert len(rows) == 30 and {r["controller"] for r in rows} == {"policy"}
+    servo = env.unwrapped.servo
+    for r in rows:
+        uv = np.array([[float(r[f"u{k}"]), float(r[f"v{k}"])] for k in range(4)])
+        vis = np.array([r[f"vis{k}"] == "1" for k in range(4)])
+        obs = ServoObservation(uv=uv, visible=vis, depth=np.ones(4))
+        x = observations.encode_grid(obs, servo.uv_desired, servo.grid, servo.tracked_index)
+        assert int(r["action"]) == int(model.predict(x, deterministic=True)[0])
+    assert json.loads((out / "summary.json").read_text())["controller"] == "policy"
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_twist_policies_save_load_and_run(algo, tmp_path):
+    out = tmp_path / algo
+    code = train.main([algo, str(TASK), "--steps", "600", "--out", str(out), "--episode-steps", "50",
+                       "--quiet", *sum((["--set", o] for o in FAST), [])])
+    assert code == 0
+    for name in ("policy.json", "policy.pt", "curves.png", "episodes.csv"):
+        assert (out / name).is_file(), name
+    desc, net = policies.load(out / "policy.json")
+    assert desc["env"]["action"] == "twist" and desc["action_space"]["shape"] == [6]
+    # The same deterministic action as SB3's predict (rebuilt from the saved SB3 state).
+    import stable_baselines3 as sb3
+    from vsrl.envs.servo import ServoGymEnv
+
+    env = ServoGymEnv(TASK, FAST, observation="features", action="twist", reward="dense", max_steps=50)
+    model = train.make_model(algo, env, 0)
+    _, state = policies.describe_sb3(model, algo)
+    net2 = policies.PolicyNet.from_description(desc)
+    net2.load_state_dict(state)
+    x = np.stack([env.observation_space.sample() for _ in range(50)])
+    np.testing.assert_allclose(np.stack([net2.act(o) for o in x]),
+                               np.stack([model.predict(o, deterministic=True)[0] for o in x]), atol=1e-5)
+    env.close()
+    run_out = tmp_path / "run"
+    code = vsrl_run.main([str(TASK), "--set", 'controller.kind="policy"', "--set",
+                          f'controller.policy="{out / "policy.json"}"', *sum((["--set", o] for o in FAST), []),
+                          "--rerun", "off", "--no-figures", "--quiet", "--max-iterations", "10",
+                          "--out", str(run_out)])
+    assert code in (0, 3)
+
+
+def test_bad_policy_files_exit_2_naming_the_file(dqn, tmp_path, capsys):
+    _, _, path, _ = dqn
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "policy.json").write_text(Path(path).read_text())
+    (bad / "policy.pt").write_bytes(policies.weights_path(path).read_bytes()[:300])  # truncated
+    (tmp_path / "garbage.json").write_text("{not json")
+
+    def run(policy):
+        return vsrl_run.main([str(TASK), "--set", 'controller.kind="policy"', "--set",
+                              f'controller.policy="{policy}"', *sum((["--set", o] for o in FAST), []),
+                              "--rerun", "off", "--no-figures", "--quiet", "--out", str(tmp_path / "out")])
+
+    for policy, named in ((bad / "policy.json", bad / "policy.pt"), (tmp_path / "garbage.json", tmp_path / "garbage.json"),
+                          (tmp_path / "missing.json", tmp_path / "missing.json")):
+        assert run(policy) == 2
+        err = capsys.readouterr().err
+        assert str(named.name) in err and "controller.policy" in err, err
+
+
+def test_train_cli_bad_input_exits_2(tmp_path, capsys):
+    assert train.main(["dqn", str(TASK), "--steps", "10", "--out", str(tmp_path),
+                       "--set", "scene.no_such_key=1"]) == 2
+    assert "no_such_key" in capsys.readouterr().err
+    assert train.main(["dqn", str(tmp_path / "missing.toml"), "--out", str(tmp_path)]) == 2
+    assert "missing.toml" in capsys.readouterr().err
+
+
+def test_policy_kind_builds_a_controller_of_the_protocol_and_the_shipped_policy_centres():
+    """policies/dqn_table1.json (resolved against the repository) is a Controller, learns
+    nothing, and takes the Table 1 start into area 1 as the paper's step 1 does."""
+    from vsrl.build import build_episode
+    from vsrl.config import load_text
+    from vsrl.control import Controller
+    from vsrl.episode import run_episode
+
+    cfg = load_text(TASK.read_text(), str(TASK), [*FAST, 'controller.kind="policy"', 'run.rerun="off"',
+                                                  'controller.policy="policies/dqn_table1.json"',
+                                                  "controller.max_iterations=25"])
+    ep = build_episode(cfg, str(TASK))
+    try:
+        assert isinstance(ep.controller, Controller) and ep.controller.learner is None
+        traj = run_episode(ep.env, ep.controller).trajectory.arrays()
+        cells = [tuple(map(int, s)) for s in traj["state"]]
+        reached = [k for k, c in enumerate(cells) if ep.env.area1.contains(c)]
+        assert reached and reached[0] <= 20, cells
+    finally:
+        ep.close()

@@ -1,0 +1,169 @@
+"""``vsrl/Servo-v0``: one task file's servo (``vsrl.env.ServoEnv``) as a Gymnasium environment.
+
+The same scene, feature pipeline, disturbances, goal s* and termination as ``vsrl.run``; what
+the agent sees, does and is paid is chosen by keyword:
+
+* ``observation``: "features" | "grid" | "image" (``vsrl.envs.observations``);
+* ``action``: "discrete" (the paper's four NN-RL actions) | "twist" (Box(6) in [-1, 1] scaled
+  and saturated like IBVS's twist) (``vsrl.envs.actions``);
+* ``reward``: "eq18" | "dense" (``vsrl.envs.rewards``);
+* ``goal``: "converge" (the task's own end: every point visible and the error norm under
+  ``controller.tolerance_px``) | "area1" (the tracked feature's measured cell inside area 1,
+  the paper's step 1 - what the discrete actions alone can reach).
+
+``terminated``: the goal is reached, or the servo fails (target lost, or a plant fault:
+singularity / joint-limit halt, invalid command, physics error; ``ServoStep.status``);
+``truncated``: ``max_steps`` steps (default ``controller.max_iterations``) without either.
+The last observation of a truncated episode is a real measurement (the inner budget is set one
+past ours), so a learner can bootstrap from it. ``reset(seed=...)`` re-seeds the servo's pixel
+noise (``ServoEnv.reset(seed)``) and Gymnasium's ``np_random``. ``info``: status (the servo's,
+or "goal" for area 1), iteration, error_norm [px] (inf unless every point is visible),
+is_success.
+
+Vector environments: ``gymnasium.vector.SyncVectorEnv`` as usual; ``AsyncVectorEnv`` with
+``context="spawn"`` (or "forkserver") and picklable env factories, e.g.
+``functools.partial(ServoGymEnv, task=..., ...)``: AsyncVectorEnv builds a dummy environment in
+the parent, whose EGL context (the goal image is always rendered) makes a forked worker
+deadlock in Mesa.
+
+One step is one control iteration (``scene.control_dt``, 1 s on the paper's clock). The
+environment records nothing: ``run.rerun`` is forced "off" (images are rendered only for the
+"image" observation, ``render()`` or rendered features).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from vsrl.config import ConfigError, TaskConfig, load_text
+from vsrl.env import CONVERGED, PLANT_FAULTS, TARGET_LOST, ServoEnv, ServoStep
+
+from . import observations as obs_enc
+from . import rewards
+from .actions import ACTIONS, ActionMap
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+GOALS = ("converge", "area1")
+
+
+def resolve_task(task: str | Path) -> Path:
+    """A task file: as given (relative to the working folder), else relative to the repository."""
+    path = Path(task)
+    if path.is_file() or path.is_absolute():
+        return path
+    return REPO_ROOT / path if (REPO_ROOT / path).is_file() else path
+
+
+def load_task(task: str | Path, overrides=()) -> tuple[TaskConfig, str]:
+    """(config, source) of a task file with ``--set``-style overrides ("key=value" strings);
+    ConfigError naming the file for a missing or invalid one."""
+    path = resolve_task(task)
+    if not path.is_file():
+        raise ConfigError("task config not found", str(task))
+    return load_text(path.read_text(), str(path), list(overrides)), str(path)
+
+
+def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+    return value
+
+
+class ServoGymEnv(gym.Env):
+    """The servo of one task as a Gymnasium environment (module docstring).
+
+    Args:
+        task: task file (TOML), e.g. "tasks/6_1_1_ideal_qlearning.toml".
+        overrides: "section.key=value" strings, as ``vsrl.run --set``.
+        observation, action, reward, goal: the keywords of the module docstring.
+        max_steps: step budget of an episode (default ``controller.max_iterations``).
+        render_mode: None or "rgb_array" (the wrist camera's image, (H, W, 3) uint8).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, task: str | Path, overrides=(), observation: str = "features",
+                 action: str = "discrete", reward: str = "eq18", goal: str = "converge",
+                 max_steps: int | None = None, render_mode: str | None = None):
+        self.observation_kind = _choice("observation", observation, obs_enc.OBSERVATIONS)
+        self.action_kind = _choice("action", action, ACTIONS)
+        self.reward_kind = _choice("reward", reward, rewards.REWARDS)
+        self.goal = _choice("goal", goal, GOALS)
+        if render_mode is not None:
+            _choice("render_mode", render_mode, tuple(self.metadata["render_modes"]))
+        self.render_mode = render_mode
+        cfg, source = load_task(task, [*overrides, 'run.rerun="off"'])
+        self.config, self.source = cfg, source
+        self.max_steps = int(cfg.controller.max_iterations if max_steps is None else max_steps)
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
+        self.servo = ServoEnv(cfg, source)
+        # One past our budget: the observation that truncates is still measured.
+        self.servo.max_iterations = self.max_steps + 1
+        if observation == "image" or render_mode == "rgb_array":
+            self.servo.task.render_images = True
+        self.actions = ActionMap.from_config(action, cfg)
+        self.action_space = self.actions.space
+        s = cfg.scene
+        self.observation_space = obs_enc.space(observation, len(self.servo.uv_desired), s.width,
+                                               s.height, s.greyscale)
+        self._uv_desired = np.asarray(self.servo.uv_desired, dtype=float)
+        self._last: ServoStep | None = None
+        self._steps = 0
+
+    # -- encoding ----------------------------------------------------------------------------
+    def _encode(self, step: ServoStep) -> np.ndarray:
+        return obs_enc.encode(self.observation_kind, step.features, step.image, self._uv_desired,
+                              self.servo.grid, self.servo.tracked_index)
+
+    def _in_area1(self, step: ServoStep) -> bool:
+        i = self.servo.tracked_index
+        if not step.features.visible[i]:
+            return False
+        u, v = step.features.uv[i]
+        return self.servo.area1.contains(self.servo.grid.cell_of(float(u), float(v)))
+
+    def _info(self, step: ServoStep, goal: bool) -> dict:
+        return {"status": "goal" if goal and self.goal == "area1" else step.status,
+                "iteration": step.iteration,
+                # inf, not NaN, when a point is out of view: NaN != NaN would make two equal
+                # infos differ (Gymnasium's determinism checks compare them).
+                "error_norm": float(step.error_norm) if np.isfinite(step.error_norm) else np.inf,
+                "is_success": bool(goal)}
+
+    # -- gymnasium API -----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._last = self.servo.reset(seed=seed)
+        self._steps = 0
+        return self._encode(self._last), self._info(self._last, False)
+
+    def step(self, action):
+        if self._last is None:
+            raise RuntimeError("call reset() before step()")
+        before = self._last
+        now = self.servo.step(self.actions.twist(action))
+        self._last = now
+        self._steps += 1
+        goal = now.status == CONVERGED if self.goal == "converge" else self._in_area1(now)
+        failed = now.status == TARGET_LOST or now.status in PLANT_FAULTS
+        # The servo may end on convergence under goal "area1" too: it cannot step further.
+        terminated = goal or failed or now.status == CONVERGED
+        truncated = not terminated and self._steps >= self.max_steps
+        if self.reward_kind == "eq18":
+            r = rewards.eq18(now.reward)
+        else:
+            r = rewards.dense(before.features, now.features, self._uv_desired, goal, failed)
+        return self._encode(now), r, terminated, truncated, self._info(now, goal)
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._last is None:
+            return None
+        image = np.asarray(self._last.image, dtype=np.uint8)
+        return np.repeat(image[:, :, None], 3, axis=2) if image.ndim == 2 else image
+
+    def close(self):
+        self.servo.close()
