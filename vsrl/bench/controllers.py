@@ -92,7 +92,7 @@ def available_controllers(policies: dict[str, str], only: list[str] | None = Non
         kind = ov[0].split("=", 1)[1].strip('"')
         if kind not in controllers.KINDS:
             skipped.append((name, f"controller kind {kind!r} is not registered"))
-        elif kind == "policy" and not Path(policies[name]).is_file():
+        elif kind == "policy" and not (REPO_ROOT / policies[name]).is_file():
             skipped.append((name, f"policy file {policies[name]} not found"))
         else:
             chosen[name] = ov
@@ -280,7 +280,9 @@ def main(argv=None) -> int:
         if not sep or not name or not path:
             print(f"error: --policy {item!r} is not NAME=PATH", file=sys.stderr)
             return 2
-        policies[name] = str(Path(path).resolve())
+        full = Path(path).resolve()
+        # inside the repository: a relative path, so the episode ids do not depend on the clone
+        policies[name] = str(full.relative_to(REPO_ROOT)) if full.is_relative_to(REPO_ROOT) else str(full)
     prepare_process()
     ctrls, skipped = available_controllers(policies, args.only or None)
     if not ctrls:
