@@ -170,7 +170,7 @@ def markdown(records: list[dict], *, starts: dict, skipped, meta: dict) -> str:
     ctrl_order = list(dict.fromkeys(r["labels"]["controller"] for r in records))
     set_order = list(starts)
     lines = [f"# Controller bench ({meta['date']})", "",
-             f"`python -m vsrl.bench controllers --seeds {meta['seeds']}` — {meta['machine']}; "
+             f"`{meta['command']}` — {meta['machine']}; "
              f"commit {meta['commit']}; {len(records)} episodes; features: {meta['features']}; "
              f"iteration budget {meta['max_iterations']}.", "",
              "Start sets: `table1`, `table2` (the paper's starts) and `*_near` "
@@ -180,6 +180,18 @@ def markdown(records: list[dict], *, starts: dict, skipped, meta: dict) -> str:
              "successes; errors: median final position / orientation error over all episodes; "
              "path: median camera path length of the successes; min vis: fewest points in view "
              "in any episode; halts: joint-limit or singularity halts.", ""]
+    lines += ["## Success over all starts", "",
+              "| controller | " + " | ".join(f"{d}: Table 1 sets | {d}: Table 2 sets" for d in DISTURBANCES) + " |",
+              "|---|" + "---|" * (2 * len(DISTURBANCES))]
+    for c in ctrl_order:
+        row = []
+        for dist in DISTURBANCES:
+            for table in ("table1", "table2"):
+                cells = [stats[k] for k in stats if k[0] == dist and k[2] == c and k[1].startswith(table)]
+                n, ok = sum(x["n"] for x in cells), sum(x["success"] for x in cells)
+                row.append(f"{ok}/{n}" if n else "-")
+        lines.append(f"| {c} | " + " | ".join(row) + " |")
+    lines.append("")
     for dist in DISTURBANCES:
         lines += [f"## Disturbance: {dist}", "",
                   "| controller | start set | success | iterations | pos. error mm | orient. error deg "
@@ -320,7 +332,8 @@ def main(argv=None) -> int:
         bar.close()
         log.close()
     records = [r for r in res.read_records(args.out) if r["id"] in ids]
-    meta = {"date": _dt.date.today().isoformat(), "machine": machine(), "commit": _commit(),
+    meta = {"command": "python -m vsrl.bench controllers " + " ".join(sys.argv[1:] if argv is None else argv),
+            "date": _dt.date.today().isoformat(), "machine": machine(), "commit": _commit(),
             "seeds": args.seeds, "draw_seed": args.draw_seed, "max_iterations": args.max_iterations,
             "features": "rendered pixels" if args.pixels else "exact projection + pixel noise"}
     (args.out / "controllers.md").write_text(markdown(records, starts=starts, skipped=skipped, meta=meta))
