@@ -77,16 +77,23 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def load_tensors(path: Path, error: type[Exception] = CheckpointError, what: str = "checkpoint"):
+    """``torch.load(path, weights_only=True)`` (no pickled code runs); any failure becomes
+    ``error`` naming the file as "not a readable <what>" (never torch's advice to load it
+    unsafely)."""
+    try:
+        return torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as err:  # noqa: BLE001 - zip, pickle and EOF errors all mean "unreadable"
+        raise error(f"{path}: not a readable {what} (truncated or corrupt?): "
+                    f"{type(err).__name__}: {err}".strip()) from None
+
+
 def read(path: str | Path) -> dict:
     """Load and structurally check a checkpoint; raise CheckpointError naming ``path``."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found")
-    try:
-        state = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as err:  # noqa: BLE001 - zip, pickle and EOF errors all mean "unreadable"
-        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt?): "
-                              f"{type(err).__name__}: {err}".strip()) from None
+    state = load_tensors(path)
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a vsrl checkpoint (no format tag {FORMAT!r})")
     if state.get("version") != VERSION:

@@ -234,11 +234,9 @@ def load(json_path: str | Path) -> tuple[dict, PolicyNet]:
     pt = json_path.parent / desc["weights"]
     if not pt.is_file():
         raise PolicyError(f"{pt}: policy weights not found (named by {json_path})")
-    try:
-        state = torch.load(pt, weights_only=True, map_location="cpu")
-    except Exception as err:  # noqa: BLE001 - zip, pickle and EOF errors all mean "unreadable"
-        raise PolicyError(f"{pt}: not readable policy weights (truncated or corrupt?): "
-                          f"{type(err).__name__}: {err}".strip()) from None
+    from vsrl.checkpoint import load_tensors
+
+    state = load_tensors(pt, PolicyError, "file of policy weights")
     net = PolicyNet.from_description(desc)
     mine = net.state_dict()
     if (not isinstance(state, dict) or set(state) != set(mine)

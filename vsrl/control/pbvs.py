@@ -175,20 +175,7 @@ class PBVS:
         cMo = pose_from_points(uv, mask, self.intrinsics, self.model_o)
         if cMo is not None:
             return cMo
-        obj = np.ascontiguousarray(self.model_o[mask])
-        img = np.ascontiguousarray(uv[mask])
-        K = self.intrinsics.K
-        try:
-            ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
-            if not ok:
-                return None
-            rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, None, rvec, tvec)
-        except cv2.error:
-            return None
-        cMo = np.eye(4)
-        cMo[:3, :3] = cv2.Rodrigues(rvec)[0]
-        cMo[:3, 3] = tvec.ravel()
-        return cMo if np.all(np.isfinite(cMo)) else None
+        return pose_from_points(uv, mask, self.intrinsics, self.model_o, method=cv2.SOLVEPNP_SQPNP)
 
     def pose_error(self, cMo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``c*Mc = c*Mo (cMo)^-1`` as (R (3, 3), t (3,) [m]) for an estimated ``cMo`` (4, 4)."""

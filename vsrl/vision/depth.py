@@ -31,6 +31,7 @@ def pose_from_points(
     visible: np.ndarray,
     intrinsics: Intrinsics,
     object_points: np.ndarray,
+    method: int | None = None,
 ) -> np.ndarray | None:
     """Camera pose ``cMo`` (4x4, pose of the target frame o in the optical frame c).
 
@@ -39,6 +40,7 @@ def pose_from_points(
         visible: shape (N,) bool, which rows of ``uv`` to use.
         intrinsics: the controller's camera model (its calibration error propagates).
         object_points: shape (N, 3), the points in the target frame [m].
+        method: an OpenCV ``SOLVEPNP_*`` flag instead of the choice below.
     Returns:
         4x4 ``cMo``, or None with fewer than 4 usable points or when the solver fails.
 
@@ -58,7 +60,7 @@ def pose_from_points(
         return None
     obj, img = P[use], uv[use]
     K = intrinsics.K
-    flag = cv2.SOLVEPNP_IPPE if _is_coplanar(obj) else cv2.SOLVEPNP_SQPNP
+    flag = method if method is not None else (cv2.SOLVEPNP_IPPE if _is_coplanar(obj) else cv2.SOLVEPNP_SQPNP)
     try:
         ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, flags=flag)
         if not ok:
