@@ -149,3 +149,21 @@ def test_bad_resume_checkpoints_exit_2_before_the_run(tmp_path, capsys):
         err = capsys.readouterr().err
         assert match in err and "Traceback" not in err, err
         assert not (out / "summary.json").exists()  # never ran from random weights
+
+
+def test_an_unsafe_file_is_refused_without_advising_an_unsafe_load(tmp_path):
+    """A pickle that weights_only refuses (here: an arbitrary object) is named as not a valid
+    vsrl checkpoint; torch's hint to retry with weights_only=False is not passed on."""
+    import torch
+
+    bad = tmp_path / "unsafe.pt"
+    torch.save({"format": "vsrl-checkpoint", "payload": _Opaque()}, bad)
+    with pytest.raises(checkpoint.CheckpointError) as info:
+        checkpoint.read(bad)
+    message = str(info.value)
+    assert str(bad) in message and "not a valid vsrl checkpoint" in message
+    assert "weights_only" not in message
+
+
+class _Opaque:
+    """An object torch.load(weights_only=True) will not unpickle."""

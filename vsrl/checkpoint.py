@@ -79,13 +79,14 @@ def _fsync_dir(folder: Path) -> None:
 
 def load_tensors(path: Path, error: type[Exception] = CheckpointError, what: str = "checkpoint"):
     """``torch.load(path, weights_only=True)`` (no pickled code runs); any failure becomes
-    ``error`` naming the file as "not a readable <what>" (never torch's advice to load it
-    unsafely)."""
+    ``error`` naming the file as "not a valid vsrl <what>". torch's own message is left out:
+    for a file it cannot load safely it suggests retrying with ``weights_only=False``, which
+    would run whatever code the file holds."""
     try:
         return torch.load(path, weights_only=True, map_location="cpu")
     except Exception as err:  # noqa: BLE001 - zip, pickle and EOF errors all mean "unreadable"
-        raise error(f"{path}: not a readable {what} (truncated or corrupt?): "
-                    f"{type(err).__name__}: {err}".strip()) from None
+        raise error(f"{path}: not a valid vsrl {what} (truncated or corrupt?); it was not "
+                    f"loaded ({type(err).__name__})") from None
 
 
 def read(path: str | Path) -> dict:

@@ -236,7 +236,7 @@ def load(json_path: str | Path) -> tuple[dict, PolicyNet]:
         raise PolicyError(f"{pt}: policy weights not found (named by {json_path})")
     from vsrl.checkpoint import load_tensors
 
-    state = load_tensors(pt, PolicyError, "file of policy weights")
+    state = load_tensors(pt, PolicyError, "policy weights file")
     net = PolicyNet.from_description(desc)
     mine = net.state_dict()
     if (not isinstance(state, dict) or set(state) != set(mine)
