@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from servo_helpers import run, run_config
+from servo_helpers import run
 
 from vsrl.build import build_episode
 from vsrl.config import load_text

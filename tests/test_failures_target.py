@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from vsrl import run as runner
 from vsrl.build import build_episode

@@ -4,7 +4,6 @@
 import numpy as np
 import pytest
 
-from vsrl.config import TaskConfig
 from vsrl.sim import poses
 from vsrl.sim.task import SceneConfig, make_environment
 from vsrl.vision import ExactFeatures, Intrinsics, PointTracker, detect_blobs

@@ -106,7 +106,6 @@ def test_twist_policies_save_load_and_run(algo, tmp_path):
     desc, net = policies.load(out / "policy.json")
     assert desc["env"]["action"] == "twist" and desc["action_space"]["shape"] == [6]
     # The same deterministic action as SB3's predict (rebuilt from the saved SB3 state).
-    import stable_baselines3 as sb3
     from vsrl.envs.servo import ServoGymEnv
 
     env = ServoGymEnv(TASK, FAST, observation="features", action="twist", reward="dense", max_steps=50)
