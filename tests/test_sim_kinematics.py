@@ -20,6 +20,18 @@ def mj():
     return model, mujoco.MjData(model)
 
 
+def assert_ik_reaches_healthily(kin, target, q_seed):
+    """IK from ``q_seed`` reaches ``target`` (1e-9 m, 1e-7 deg) away from singularities
+    (condition number < 30) and joint limits (0.3 rad margin)."""
+    res = kin.inverse(target, q_seed)
+    assert res.converged
+    dp, dr = poses.pose_error(kin.forward(res.q), target)
+    assert dp < 1e-9 and dr < 1e-7
+    sv = np.linalg.svd(kin.jacobian(res.q), compute_uv=False)
+    assert sv[0] / sv[-1] < 30
+    assert np.all(res.q > kin.lower + 0.3) and np.all(res.q < kin.upper - 0.3)
+
+
 def mujoco_optical_pose(model, data, q):
     data.qpos[:] = q
     mujoco.mj_kinematics(model, data)
@@ -77,15 +89,7 @@ def test_ik_reaches_paper_poses_on_the_home_branch(kin, mj):
     for xyz, rpy in [((0.8, -0.6, 0.0), (0, 0, 0)),  # Tables 1-2 desired
                      ((0.688, -0.7, -0.5), (5, -5, 5)),  # Table 1 initial
                      ((0.6, -0.41, -0.5), (5, 40, -5))]:  # Table 2 initial
-        target = wMo @ poses.pose_from_xyz_rpy(xyz, rpy)
-        res = kin.inverse(target, home)
-        assert res.converged
-        dp, dr = poses.pose_error(kin.forward(res.q), target)
-        assert dp < 1e-9 and dr < 1e-7
-        # Away from singularities and joint limits.
-        sv = np.linalg.svd(kin.jacobian(res.q), compute_uv=False)
-        assert sv[0] / sv[-1] < 30
-        assert np.all(res.q > kin.lower + 0.3) and np.all(res.q < kin.upper - 0.3)
+        assert_ik_reaches_healthily(kin, wMo @ poses.pose_from_xyz_rpy(xyz, rpy), home)
 
 
 def test_ur5_kinematics_are_the_same_from_its_arm_file_and_from_every_scene(kin):

@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from test_sim_kinematics import assert_ik_reaches_healthily
 from test_sim_kinematics import mujoco_optical_pose as optical_pose
 from vsrl.sim import arms, assets, poses
 from vsrl.sim.kinematics import ArmKinematics
@@ -115,14 +116,8 @@ def test_jacobian_matches_finite_differences_of_mujoco(kin, mj):
                          ids=["desired", "table1", "table2"])
 def test_ik_reaches_the_paper_poses_from_home(kin, mj, pose):
     model, data = mj
-    target = paper_world(model, data) @ poses.pose_from_xyz_rpy(*pose)
-    res = kin.inverse(target, model.key("home").qpos)
-    assert res.converged
-    dp, dr = poses.pose_error(kin.forward(res.q), target)
-    assert dp < 1e-9 and dr < 1e-7
-    sv = np.linalg.svd(kin.jacobian(res.q), compute_uv=False)
-    assert sv[0] / sv[-1] < 30
-    assert np.all(res.q > kin.lower + 0.3) and np.all(res.q < kin.upper - 0.3)
+    assert_ik_reaches_healthily(kin, paper_world(model, data) @ poses.pose_from_xyz_rpy(*pose),
+                                model.key("home").qpos)
 
 
 def test_home_keyframe_puts_the_camera_at_the_desired_pose(kin, mj):

@@ -43,19 +43,27 @@ def save(path: str | Path, agent: NNAgent, meta: dict | None = None) -> Path:
         "qnet": agent.qnet.state_dict(),
         "database": {k: torch.from_numpy(np.ascontiguousarray(db[k])) for k in _DB_KEYS},
     }
+    atomic_write(path, lambda f: torch.save(state, f))
+    return path
+
+
+def atomic_write(path: Path, write) -> None:
+    """Write a file atomically: ``write(f)`` into a temporary file in the same folder (binary,
+    flushed and fsynced, with the permissions ``open()`` would give), then renamed over
+    ``path`` and the rename made durable. A crash leaves the old file or the new one."""
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             os.fchmod(f.fileno(), 0o666 & ~_umask())  # mkstemp makes it 0600; match open()'s
-            torch.save(state, f)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    _fsync_dir(path.parent)  # make the rename itself durable
-    return path
+    _fsync_dir(path.parent)
 
 
 def _umask() -> int:

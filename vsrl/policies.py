@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -173,25 +171,11 @@ def save(json_path: str | Path, model, algorithm: str, facts: dict) -> Path:
             "weights": weights_path(json_path).name, "network": network,
             "observation_space": space_description(model.observation_space),
             "action_space": space_description(model.action_space), **facts}
-    _atomic_write(weights_path(json_path), lambda f: torch.save(state, f))
-    _atomic_write(json_path, lambda f: f.write(json.dumps(desc, indent=2).encode()))
+    from vsrl.checkpoint import atomic_write
+
+    atomic_write(weights_path(json_path), lambda f: torch.save(state, f))
+    atomic_write(json_path, lambda f: f.write(json.dumps(desc, indent=2).encode()))
     return json_path
-
-
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            mask = os.umask(0)
-            os.umask(mask)
-            os.fchmod(f.fileno(), 0o666 & ~mask)  # mkstemp makes it 0600; match open()'s
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _check_description(desc, where: str) -> None:
