@@ -90,7 +90,10 @@ class PolicyNet(torch.nn.Module):
 
     def act(self, observation: np.ndarray):
         """The deterministic action: an int (DQN) or a float32 array in the bounds."""
-        out = self.outputs(observation)
+        return self.action_of(self.outputs(observation))
+
+    def action_of(self, out: np.ndarray):
+        """The deterministic action for the raw outputs ``out`` of :meth:`outputs`."""
         if self.head == "q_values":
             return int(np.argmax(out))
         if self.head == "mean":

@@ -64,6 +64,7 @@ import numpy as np
 
 from vsrl.vision.camera import Intrinsics
 from vsrl.vision.depth import pose_from_points
+from vsrl.vision.exact import invert_pose
 
 from .ibvs import IBVSConfig, saturate
 from .observation import ControlInfo, ControlOutput, PBVSInfo, ServoObservation
@@ -179,7 +180,7 @@ class PBVS:
 
     def pose_error(self, cMo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``c*Mc = c*Mo (cMo)^-1`` as (R (3, 3), t (3,) [m]) for an estimated ``cMo`` (4, 4)."""
-        cdMc = self.cdMo @ np.linalg.inv(cMo)
+        cdMc = self.cdMo @ invert_pose(cMo)  # the project's one rigid-pose inverse
         return cdMc[:3, :3], cdMc[:3, 3]
 
     def twist(self, R: np.ndarray, t: np.ndarray, lam: float) -> np.ndarray:

@@ -57,10 +57,10 @@ class PolicyController:
         cell, _ = observations.tracked_cell(obs, self.uv_desired, self.grid, self.tracked_index)
         if obs.converged:
             return ControlOutput.zero(True, "converged", ControlInfo(controller="policy", state=cell))
-        x = self.encode(obs)
-        action = self.net.act(x)
+        out = self.net.outputs(self.encode(obs))  # one forward pass: action and Q-values
+        action = self.net.action_of(out)
         discrete = self.action_map.kind == "discrete"
-        q = self.net.outputs(x).astype(float) if self.net.head == "q_values" else None
+        q = out.astype(float) if self.net.head == "q_values" else None
         info = ControlInfo(controller="policy", step=2, delta=0, state=cell,
                            action=int(action) if discrete else -1, q_values=q)
         return ControlOutput(self.action_map.twist(action), True, "", info)

@@ -81,5 +81,6 @@ class FeaturePipeline:
         if self.filter_iterations > 1:
             uv_meas = self._smooth(uv_meas, visible)
         Z_hat = self.depth.estimate(uv_meas, visible, self.intrinsics_ctrl, self.points_o,
-                                    true_depth=self.true_depth(oMc))
+                                    # only mode "true" reads it: no transform otherwise
+                                    true_depth=self.true_depth(oMc) if self.depth.mode == "true" else None)
         return uv_meas, visible, Z_hat, uv
