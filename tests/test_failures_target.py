@@ -11,7 +11,7 @@ from vsrl import run as runner
 from vsrl.build import build_episode
 from vsrl.config import load_text
 from vsrl.control import ControlOutput, ServoObservation
-from servo_helpers import run
+from servo_helpers import run, run_cli_free
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -124,3 +124,42 @@ def test_partial_visibility_reaches_ibvs_only_with_three_points():
     out = compute(ServoObservation(uv=np.where(visible[:, None], near, np.nan), visible=visible,
                                    depth=ep.env.Z_desired.copy()))
     assert not out.valid and np.all(out.twist == 0)
+
+
+class Scripted:
+    """The Controller protocol with a command that is valid only at the given iterations."""
+    learner = None
+
+    def __init__(self, valid_at):
+        self.valid_at, self.k = valid_at, 0
+
+    def reset(self):
+        self.k = 0
+
+    def compute(self, obs):
+        self.k += 1
+        return ControlOutput.zero(self.k in self.valid_at, "scripted")
+
+
+def test_a_controller_without_a_command_ends_the_run_with_no_command():
+    ep = episode("[controller]\nlost_target_iterations = 6\n")
+    ep.controller = Scripted(valid_at={1, 2})
+    result = run(ep, max_iterations=50)
+    assert result.status == "no_command" and not result.converged
+    assert result.iterations == 2 + 6
+    # A gap shorter than the budget does not end it: the count starts again at a command.
+    ep.controller = Scripted(valid_at=set(range(1, 100, 6)))
+    assert run(ep, max_iterations=30).status == "max_iterations"
+    ep.close()
+
+
+def test_ibvs_that_sees_two_points_ends_no_command_with_its_outputs(tmp_path):
+    """The Table 2 start (two points in view): IBVS has nothing to servo on, the camera stands
+    still, and the run ends after the budget instead of rendering to the iteration limit."""
+    code, out, summary = run_cli_free(tmp_path, 'controller.kind="ibvs"',
+                                      "start.position=[0.6, -0.41, -0.5]",
+                                      "start.rpy_deg=[5.0, 40.0, -5.0]", lost_after=6)
+    assert code == runner.EXIT_NOT_CONVERGED
+    assert summary["status"] == "no_command" and summary["iterations"] == 6
+    assert summary["min_visible_features"] == 2 and summary["camera_path_length_m"] == 0.0
+    assert summary["recording_complete"] and (out / "recording.rrd").stat().st_size > 0

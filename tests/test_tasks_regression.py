@@ -70,9 +70,12 @@ def test_scenario_reaches_its_documented_outcome(name):
 
 
 def test_ibvs_alone_cannot_start_from_table2():
-    """Fewer than three points visible: IBVS refuses to move (the reason the hybrid exists)."""
+    """Fewer than three points visible: IBVS refuses to move (the reason the hybrid exists),
+    and the run ends no_command after the lost-target budget rather than at the limit."""
     result, arrays, _, _ = run_config((TASKS / "6_2_2_modeling.toml").read_text(),
-                                      overrides=['controller.kind="ibvs"'], max_iterations=20)
-    assert result.status == "max_iterations"
+                                      overrides=['controller.kind="ibvs"',
+                                                 "controller.lost_target_iterations=20"],
+                                      max_iterations=60)
+    assert result.status == "no_command" and result.iterations == 20
     assert np.all(arrays["visible"].sum(axis=1) < 3)
     assert np.all(arrays["twist"] == 0)

@@ -340,7 +340,9 @@ class ControllerSection(Section):
     kind: str = "hybrid"
     tolerance_px: float = _default(HybridConfig, "tolerance_px")  # stop when the error norm is under this
     max_iterations: PositiveInt = 2000
-    lost_target_iterations: PositiveInt = 50  # iterations with no feature before target_lost
+    # Iterations with no feature before "target_lost", and with no command from the controller
+    # (e.g. IBVS on fewer than three points) before "no_command".
+    lost_target_iterations: PositiveInt = 50
     # After this many stale measurements in a row (dropped frames) the camera is stopped until a
     # fresh one arrives, as a servo interface halts on a stale command; with no fresh one for
     # lost_target_iterations the episode ends "stale_measurements".

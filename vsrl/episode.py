@@ -19,6 +19,10 @@ from vsrl.sim import poses
 from vsrl.telemetry import Trajectory
 
 NO_STATE = (math.nan, math.nan)
+#: The controller gave no command (``ControlOutput.valid`` False, e.g. IBVS on fewer than three
+#: points) for ``controller.lost_target_iterations`` iterations in a row while the target was
+#: still in view: the camera stood still all that time and nothing it does will change.
+NO_COMMAND = "no_command"
 _log = logging.getLogger(__name__)
 
 
@@ -44,7 +48,9 @@ def run_episode(env: ServoEnv, controller: Controller, *, seed: int | None = Non
     applied twist, controller info) is recorded, and the environment steps. An observation
     that ends the episode by convergence or a lost target is still computed on and recorded
     (with a zero twist); one that follows a plant fault or exceeds the budget is not.
-    Statuses: those of ``vsrl.env`` plus "interrupted" (``should_stop()`` or Ctrl-C).
+    Statuses: those of ``vsrl.env`` plus "interrupted" (``should_stop()`` or Ctrl-C) and
+    :data:`NO_COMMAND` (checked after the environment's own endings, so a target out of view
+    still ends "target_lost").
     ``progress(k, error_norm, info)`` is called after each row; a recorder that raises is
     dropped (recording_ok = False) and the loop goes on.
     """
@@ -53,6 +59,8 @@ def run_episode(env: ServoEnv, controller: Controller, *, seed: int | None = Non
     learner = controller.learner
     skipped_before = learner.qnet.skipped_updates if learner is not None else 0
     recording_ok = True
+    idle_budget = env.config.controller.lost_target_iterations
+    idle_for = 0
     obs = env.reset(seed=seed)
     controller.reset()
     status = obs.status
@@ -81,6 +89,10 @@ def run_episode(env: ServoEnv, controller: Controller, *, seed: int | None = Non
                 progress(k, obs.error_norm, info)
             if obs.last:
                 status = obs.status
+                break
+            idle_for = 0 if out.valid else idle_for + 1
+            if idle_for >= idle_budget:
+                status = NO_COMMAND
                 break
             obs = env.step(twist)
     except KeyboardInterrupt:

@@ -2,7 +2,8 @@
 the tables rebuilt from it: `results.csv` (one row per point) and `summary.md`.
 
 Summary metrics per group: success rate (converged / points), median and 90th percentile of
-the iterations of the converged episodes, episodes ending target_lost, median iterations with
+the iterations of the converged episodes, episodes ending target_lost and no_command (the
+controller had no command for the lost-target budget, e.g. IBVS on two points), median iterations with
 at least one feature lost, median camera path length [m] (all episodes), errors.
 """
 
@@ -100,6 +101,7 @@ def group_stats(records: list[dict]) -> dict:
         "iter_median": float(np.median(its)) if len(its) else math.nan,
         "iter_p90": float(np.percentile(its, 90)) if len(its) else math.nan,
         "target_lost": sum(r.get("status") == "target_lost" for r in ok),
+        "no_command": sum(r.get("status") == "no_command" for r in ok),
         "lost_iter_median": float(np.nanmedian(lost)) if np.isfinite(lost).any() else math.nan,
         "path_median_m": float(np.nanmedian(path)) if np.isfinite(path).any() else math.nan,
         "errors": n - len(ok),
@@ -110,8 +112,8 @@ def _num(x) -> float:
     return math.nan if x is None or x == "" else float(x)
 
 
-HEADER = ("| {key} | points | success | median it. | p90 it. | target lost | median it. with lost "
-          "features | median path [m] | errors |")
+HEADER = ("| {key} | points | success | median it. | p90 it. | target lost | no command | median it. "
+          "with lost features | median path [m] | errors |")
 
 
 def _row(label: str, s: dict) -> str:
@@ -119,7 +121,7 @@ def _row(label: str, s: dict) -> str:
         return "-" if isinstance(x, float) and math.isnan(x) else spec.format(x)
 
     return (f"| {label} | {s['points']} | {f(100 * s['success'], '{:.0f} %')} | {f(s['iter_median'])} | "
-            f"{f(s['iter_p90'])} | {s['target_lost']} | {f(s['lost_iter_median'])} | "
+            f"{f(s['iter_p90'])} | {s['target_lost']} | {s['no_command']} | {f(s['lost_iter_median'])} | "
             f"{f(s['path_median_m'], '{:.3f}')} | {s['errors']} |")
 
 
