@@ -106,6 +106,32 @@ def test_shipped_perception_sweep():
     assert seen["occlusion"] == {"off", "bar"} and seen["light"] == {"fixed", "random"}
 
 
+def test_shipped_perception_axes_sweep():
+    """Issue 15's axes one at a time: every condition sets all five faults, the baseline none
+    of them and "all_severe" every one at its worst level."""
+    from vsrl.config import load_text
+
+    sweep = spec.load(REPO / "tasks" / "sweeps" / "perception_axes.toml")
+    assert len(sweep.points) == 3 * 2 * 10 * 10
+    faults = {}
+    for p in sweep.points:
+        if p.labels["run.seed"] == "0" and p.labels["controller"] == "ibvs" and p.labels["start"] == "table1":
+            cfg = load_text(sweep.resolve_task(p.task).read_text(), p.task, list(p.overrides))
+            assert cfg.features.threshold == "otsu" and any(cfg.camera.distortion)
+            faults[p.labels["condition"]] = (cfg.camera.controller_distortion == "ignored",
+                                             cfg.features.latency_iterations,
+                                             cfg.features.drop_probability, cfg.occluder.enabled,
+                                             cfg.lighting.randomize)
+    assert faults["baseline"] == (False, 0, 0.0, False, False)
+    assert faults["all_severe"] == (True, 5, 0.3, True, True)
+    assert faults["all_mild"] == (True, 2, 0.1, True, True)
+    # each single-fault condition differs from the baseline in exactly one fault
+    singles = [c for c in faults if c not in ("baseline", "all_mild", "all_severe")]
+    assert len(singles) == 7
+    for c in singles:
+        assert sum(a != b for a, b in zip(faults[c], faults["baseline"])) == 1, c
+
+
 def test_random_mode_is_seeded(tmp_path):
     text = TINY.replace('name = "tiny"', 'name = "r"\nmode = "random"\nn = 3\nseed = 7') + """
 [random]
