@@ -190,3 +190,30 @@ def test_ray_backend_on_a_local_instance(tmp_path):
     assert records["1.0"]["status"] == "max_iterations", records["1.0"].get("error")
     assert records["-1.0"]["status"] == "error"
     assert json.loads((out / "results.jsonl").read_text().splitlines()[0])["host"]
+
+
+def test_a_split_axis_is_shown_apart_in_the_summary_and_the_figure(tmp_path):
+    from vsrl.sweeps.figure import summary_figure
+    from vsrl.sweeps.results import summary_markdown
+
+    text = TINY.replace('name = "tiny"', 'name = "tiny"\nsplit = "start"') + """
+[levels.start.near]
+"start.position" = [0.688, -0.7, -0.5]
+
+[levels.start.far]
+"start.position" = [0.6, -0.41, -0.5]
+"""
+    sweep = spec.parse(text, tmp_path / "s.toml")
+    assert sweep.split == "start" and len(sweep.points) == 8
+    records = [{"id": str(i), "labels": p.labels, "controller": p.labels["controller"],
+                "status": "converged" if p.labels["start"] == "near" else "no_command",
+                "converged": p.labels["start"] == "near", "iterations": 10 + i}
+               for i, p in enumerate(sweep.points)]
+    md = summary_markdown(records, name="s", axes=sweep.axes, total=8, machine="m",
+                          level_order=sweep.level_order(), split="start")
+    assert "### Per controller, start and depth.factor" in md
+    assert "| ibvs / far / 1.0 | 1 | 0 % | - | - | 0 | 1 |" in md
+    assert "| ibvs / near / 1.0 | 1 | 100 % |" in md
+    assert summary_figure(records, sweep.axes, tmp_path / "f.png", split="start").stat().st_size > 0
+    with pytest.raises(spec.SweepError, match="sweep.split"):
+        spec.parse(TINY.replace('name = "tiny"', 'name = "tiny"\nsplit = "nope"'), tmp_path / "s.toml")

@@ -89,9 +89,11 @@ def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str 
 
     order = sweep.level_order()
     figure = summary_figure(records, sweep.axes, out / "summary.png", level_order=order,
-                            title=f"sweep {sweep.name}: {len(records)} of {total} episodes, seeds pooled")
+                            title=f"sweep {sweep.name}: {len(records)} of {total} episodes, seeds pooled",
+                            split=sweep.split)
     text = res.summary_markdown(records, name=sweep.name, axes=sweep.axes, total=total,
-                                machine=machine(), note=note, selection=selection, level_order=order)
+                                machine=machine(), note=note, selection=selection, level_order=order,
+                                split=sweep.split)
     if figure is not None:
         text = text.replace("\n### Per controller\n", "\n![summary](summary.png)\n\n### Per controller\n", 1)
     (out / "summary.md").write_text(text)

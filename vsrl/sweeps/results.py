@@ -152,9 +152,11 @@ def group_key(r: dict, k: str) -> str:
 
 def summary_markdown(records: list[dict], *, name: str, axes: list[str], total: int,
                      machine: str, note: str = "", breakdown_axes: list[str] | None = None,
-                     selection: str = "", level_order: dict[str, list[str]] | None = None) -> str:
+                     selection: str = "", level_order: dict[str, list[str]] | None = None,
+                     split: str | None = None) -> str:
     """summary.md: per controller, then per controller x each other axis (levels in
-    `level_order`, axis -> labels, where given)."""
+    `level_order`, axis -> labels, where given); with `split`, then per controller x split x
+    each other axis."""
     date = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     wall = sum(float(r.get("wall_time_s") or 0.0) for r in records)
     lines = [f"# Sweep `{name}`", "",
@@ -172,6 +174,11 @@ def summary_markdown(records: list[dict], *, name: str, axes: list[str], total: 
               if a not in ("controller", "run.seed", "draw")]
     for a in others:
         lines += _table(records, ["controller", a], f"Per controller and {a}", level_order)
+    if split is not None:
+        for a in others:
+            if a != split:
+                lines += _table(records, ["controller", split, a], f"Per controller, {split} and {a}",
+                                level_order)
     errors = [r for r in records if r.get("status") == "error"]
     if errors:
         lines += ["### Errors (first 10)", ""]

@@ -8,6 +8,8 @@ mode = "grid"                       # "grid" or "random"
 n = 20                              # random mode: number of draws
 seed = 0                            # random mode: sampler seed
 overrides = ["controller.max_iterations=2000"]   # applied to every point (optional)
+split = "start"                     # optional: an axis whose levels summary.md and the
+                                    # figure show apart instead of pooling them
 
 [levels.controller.ibvs]            # a named axis; each level sets one or more keys
 _task = "tasks/6_3_ibvs.toml"       # a level may swap the task file
@@ -92,6 +94,8 @@ class Sweep:
     points: list[Point] = field(default_factory=list)
     axes: list[str] = field(default_factory=list)
     out: Path | None = None
+    #: An axis whose levels the summary and the figure keep apart (e.g. the start pose).
+    split: str | None = None
 
     def level_order(self) -> dict[str, list[str]]:
         """Axis -> its level labels in the order the sweep file gives them (s0, s5, s10)."""
@@ -212,8 +216,13 @@ def parse(text: str, source: Path) -> Sweep:
             overrides += level_overrides
         points.append(Point(labels, task, tuple(overrides)))
     out = Path(head["out"]) if "out" in head else None
+    names = [a for a, _ in axes]
+    split = head.get("split")
+    if split is not None and (split not in names or split in ("controller", "run.seed", "draw")):
+        raise SweepError(f"{source}: sweep.split = {split!r}: expected one of the axes "
+                         f"{[a for a in names if a not in ('controller', 'run.seed', 'draw')]}")
     return Sweep(name=str(head["name"]), source=source, task=head["task"], mode=mode, points=points,
-                 axes=[a for a, _ in axes], out=out)
+                 axes=names, out=out, split=split)
 
 
 def load(path: Path) -> Sweep:
