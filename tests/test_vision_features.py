@@ -245,3 +245,46 @@ def test_rendered_features_follow_exact_ones_along_a_camera_path():
         worst = max(worst, np.abs(uv_px[vis] - uv[vis]).max(initial=0.0))
     assert worst < 0.05
     assert min(counts) <= 2 and max(counts) == 4
+
+
+SQUARE = np.array([[200.0, 120.0], [430.0, 120.0], [430.0, 350.0], [200.0, 350.0]])
+SQUARE_MODEL = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]])
+AREAS = np.array([250.0, 260.0, 240.0, 255.0])
+
+
+def test_tracker_drops_a_blob_that_is_being_covered():
+    """An occluder leaves a sliver of a point's disc 20 px from its centre (within the
+    gate): with the blob areas the point counts as hidden, not as seen in the wrong place."""
+    tracker = PointTracker(SQUARE_MODEL)
+    tracker.reset(SQUARE)
+    uv, vis = tracker.update(SQUARE, AREAS)
+    assert vis.all()
+    det = SQUARE.copy()
+    det[3] += [-20.0, 5.0]
+    areas = AREAS * [1.0, 1.0, 1.0, 0.02]
+    uv, vis = tracker.update(det, areas)
+    np.testing.assert_array_equal(vis, [True, True, True, False])
+    # Without the areas the sliver is taken for the point (the check is what drops it).
+    plain = PointTracker(SQUARE_MODEL)
+    plain.reset(SQUARE)
+    plain.update(SQUARE)
+    assert plain.update(det)[1].all()
+    # A returning point is checked against the others: a sliver is not it, a disc is.
+    uv, vis = tracker.update(det, areas)
+    assert not vis[3]
+    uv, vis = tracker.update(SQUARE, AREAS * 0.97)
+    assert vis.all() and np.allclose(uv, SQUARE)
+
+
+def test_tracker_finds_a_target_that_moved_while_hidden():
+    tracker = PointTracker(SQUARE_MODEL, gate_px=40.0)
+    tracker.reset(SQUARE)
+    tracker.update(SQUARE, AREAS)
+    assert not tracker.update(np.zeros((0, 2)), np.zeros(0))[1].any()
+    moved = SQUARE + [15.0, -80.0]  # farther than the gate from every prediction
+    order = [2, 0, 3, 1]
+    uv, vis = tracker.update(moved[order], AREAS[order])
+    assert vis.all() and np.allclose(uv, moved)
+    # Two stray blobs are not enough to claim the target back.
+    tracker.update(np.zeros((0, 2)), np.zeros(0))
+    assert not tracker.update(moved[:2] + 200.0, AREAS[:2])[1].any()

@@ -87,9 +87,9 @@ class FeaturePipeline:
         camera's own (distorted) image)."""
         Z_true = None
         if self.source == "pixels":
-            centroids, _ = self.detect(image, threshold=self.threshold, min_area=self.min_area,
-                                        max_area=self.max_area)
-            uv, visible = self.tracker.update(centroids)
+            centroids, areas = self.detect(image, threshold=self.threshold, min_area=self.min_area,
+                                           max_area=self.max_area)
+            uv, visible = self.tracker.update(centroids, areas)
         else:
             # The exact projection's depths are the true ones (the same transform).
             uv, visible, Z_true = self.exact.measure(oMc)

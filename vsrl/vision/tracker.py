@@ -16,6 +16,14 @@ Assumptions (documented limits):
   projection at the known start pose; identities cannot be recovered from nothing,
   the four-point pattern being symmetric.
 * Spurious detections farther than ``gate_px`` from every prediction are ignored.
+* With blob areas given (``update(centroids, areas)``), a point's blob keeps most of its area
+  from one frame to the next and is not far smaller than the other points' blobs: a blob that
+  shrank below ``min_area_kept`` of its last area, or (for a point not seen in the last frame)
+  below ``min_area_relative`` of the median of the others, is a disc being covered (an
+  occluder), whose centroid is biased, so the point counts as not visible.
+* When no point is found near its prediction but three or more blobs are seen, the target
+  may have moved while it was hidden: the blobs are matched to the last layout after removing
+  the mean shift (the pattern's shape changes little while hidden), within ``gate_px``.
 """
 
 from __future__ import annotations
@@ -102,7 +110,8 @@ class PointTracker:
             to it (see the module's assumptions).
     """
 
-    def __init__(self, model_points: np.ndarray, gate_px: float = 40.0) -> None:
+    def __init__(self, model_points: np.ndarray, gate_px: float = 40.0,
+                 min_area_kept: float = 0.75, min_area_relative: float = 0.5) -> None:
         model = np.asarray(model_points, dtype=float)
         if model.ndim != 2 or model.shape[1] != 2 or len(model) < 1:
             raise ValueError(f"model_points must have shape (N, 2), N >= 1, got {model.shape}")
@@ -111,7 +120,10 @@ class PointTracker:
         _checks.positive("gate_px", gate_px)
         self.model_points = model
         self.gate_px = float(gate_px)
+        self.min_area_kept = _checks.open_unit("min_area_kept", min_area_kept)
+        self.min_area_relative = _checks.open_unit("min_area_relative", min_area_relative)
         n = len(model)
+        self._area = np.full(n, np.nan)  # blob area [px] where the point was last matched
         self._layout = np.full((n, 2), np.nan)  # best estimate of every point's position
         self._visible = np.zeros(n, bool)       # matched in the last frame (or seeded)
         self._mirrored = False
@@ -131,6 +143,7 @@ class PointTracker:
             raise ValueError(f"predicted_uv must have shape ({self.n_points}, 2), got {pred.shape}")
         known = np.flatnonzero(np.all(np.isfinite(pred), axis=1))
         self._layout = pred.copy()
+        self._area = np.full(self.n_points, np.nan)
         self._visible = np.zeros(self.n_points, bool)
         self._visible[known] = True
         self._mirrored = False
@@ -139,25 +152,36 @@ class PointTracker:
             self._layout[~self._visible] = full[~self._visible]
             self._mirrored = bool(mirrored)
 
-    def update(self, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, centroids: np.ndarray, areas: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Assign this frame's detections to model points.
 
         Args:
             centroids: shape (M, 2) pixels, any order (``detect_blobs`` output).
+            areas: shape (M,) blob areas [px] (``detect_blobs``' second output), or None to
+                skip the area checks (module docstring).
         Returns:
             uv: shape (N, 2) pixels, NaN rows for points not seen in this frame.
             visible: shape (N,) bool.
         """
         det = np.asarray(centroids, dtype=float).reshape(-1, 2)
-        det = det[np.all(np.isfinite(det), axis=1)]
+        finite = np.all(np.isfinite(det), axis=1)
+        det = det[finite]
+        area = None
+        if areas is not None:
+            area = np.asarray(areas, dtype=float).reshape(-1)
+            if area.shape[0] != finite.shape[0]:
+                raise ValueError(f"areas has {area.shape[0]} rows, centroids {finite.shape[0]}")
+            area = area[finite]
         n = self.n_points
         uv = np.full((n, 2), np.nan)
+        matched = np.full(n, -1)  # detection row of each point
         used = np.zeros(len(det), bool)
 
         # 1) Points seen in the last frame: their previous position is the best guess.
         tracked = np.flatnonzero(self._visible & np.all(np.isfinite(self._layout), axis=1))
         for r, c in _match(self._layout[tracked], det, self.gate_px):
             uv[tracked[r]] = det[c]
+            matched[tracked[r]] = c
             used[c] = True
 
         # 2) The others: where the target's layout, fitted to the points just matched,
@@ -171,6 +195,21 @@ class PointTracker:
         free = np.flatnonzero(~used)
         for r, c in _match(pred[rest], det[free], self.gate_px):
             uv[rest[r]] = det[free[c]]
+            matched[rest[r]] = free[c]
+
+        # 2b) Nothing near its prediction, but the pattern in view: it moved while hidden.
+        if not np.isfinite(uv[:, 0]).any() and len(det) >= 3:
+            known = np.flatnonzero(np.all(np.isfinite(self._layout), axis=1))
+            if len(known) >= 3:
+                shift = det.mean(axis=0) - self._layout[known].mean(axis=0)
+                pairs = _match(self._layout[known] + shift, det, self.gate_px)
+                if len(pairs) >= 3:  # fewer could be clutter that happens to fit
+                    for r, c in pairs:
+                        uv[known[r]] = det[c]
+                        matched[known[r]] = c
+
+        if area is not None:
+            self._drop_covered(uv, matched, area)
 
         # 3) New layout: observed where seen, refitted prediction elsewhere.
         visible = np.isfinite(uv[:, 0])
@@ -181,7 +220,25 @@ class PointTracker:
                 self._mirrored = mirrored
             self._layout = np.where(visible[:, None], uv, full)
         self._visible = visible
+        if area is not None and visible.any():
+            self._area[visible] = area[matched[visible]]
         return uv, visible.copy()
+
+    def _drop_covered(self, uv: np.ndarray, matched: np.ndarray, area: np.ndarray) -> None:
+        """Set to NaN (in place) the points whose blob is being covered (module docstring)."""
+        rows = np.flatnonzero(matched >= 0)
+        if not len(rows):
+            return
+        a = area[matched[rows]]
+        for i, ai in zip(rows, a):
+            if self._visible[i] and np.isfinite(self._area[i]):
+                covered = ai < self.min_area_kept * self._area[i]
+            else:
+                others = a[rows != i]
+                covered = len(others) >= 2 and ai < self.min_area_relative * float(np.median(others))
+            if covered:
+                uv[i] = np.nan
+                matched[i] = -1
 
     @property
     def layout(self) -> np.ndarray:
