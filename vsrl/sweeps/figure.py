@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .results import group_key, group_stats  # noqa: E402
+from .spec import POOLED_AXES  # noqa: E402
 
-_POOLED = ("controller", "run.seed", "draw")
 
 
 def summary_figure(records: list[dict], axes: list[str], path: Path, title: str = "",
@@ -25,7 +25,7 @@ def summary_figure(records: list[dict], axes: list[str], path: Path, title: str 
     level_order: axis -> labels in the sweep file's order (default: sorted).
     Returns the path, or None when there is nothing to draw."""
     order = level_order or {}
-    others = [a for a in axes if a not in _POOLED and a != split]
+    others = [a for a in axes if a not in POOLED_AXES and a != split]
     if not records or not others:
         return None
     parts = [("", records)]

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .spec import POOLED_AXES
 from .worker import METRICS
 
 RESULTS = "results.jsonl"
@@ -171,7 +172,7 @@ def summary_markdown(records: list[dict], *, name: str, axes: list[str], total: 
               "path length over all episodes that ran.", ""]
     lines += _table(records, ["controller"], "Per controller", level_order)
     others = [a for a in (breakdown_axes if breakdown_axes is not None else axes)
-              if a not in ("controller", "run.seed", "draw")]
+              if a not in POOLED_AXES]
     for a in others:
         lines += _table(records, ["controller", a], f"Per controller and {a}", level_order)
     if split is not None:

@@ -46,6 +46,8 @@ import tomli_w
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TASK_KEY = "_task"
+#: Axes that summaries and figures always pool (or break down by), never show as a panel.
+POOLED_AXES = ("controller", "run.seed", "draw")
 
 
 class SweepError(ValueError):
@@ -218,9 +220,9 @@ def parse(text: str, source: Path) -> Sweep:
     out = Path(head["out"]) if "out" in head else None
     names = [a for a, _ in axes]
     split = head.get("split")
-    if split is not None and (split not in names or split in ("controller", "run.seed", "draw")):
-        raise SweepError(f"{source}: sweep.split = {split!r}: expected one of the axes "
-                         f"{[a for a in names if a not in ('controller', 'run.seed', 'draw')]}")
+    splittable = [a for a in names if a not in POOLED_AXES]
+    if split is not None and split not in splittable:
+        raise SweepError(f"{source}: sweep.split = {split!r}: expected one of the axes {splittable}")
     return Sweep(name=str(head["name"]), source=source, task=head["task"], mode=mode, points=points,
                  axes=names, out=out, split=split)
 
