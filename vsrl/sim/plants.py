@@ -147,7 +147,14 @@ _FREE_OK = JointCommand(np.zeros(0), Status.OK, 1.0, 1.0)
 
 class FreeCameraPlant:
     """A camera body moved kinematically: wMc <- wMc exp(dt [v; w]), the twist held over the
-    control period (the paper's Matlab simulation, ViSP's simulator camera)."""
+    control period (the paper's Matlab simulation, ViSP's simulator camera).
+
+    The pose is a Pinocchio ``SE3`` composed with ``pin.exp6`` in C++ (a 4 x 4 product in
+    numpy and an SVD cost about 20x as much per iteration, issue 14). Its rotation is taken
+    back from the unit quaternion MuJoCo is given for the mocap body every iteration, so
+    thousands of products do not drift off SO(3), and the pose kept here is the one MuJoCo
+    renders.
+    """
 
     kind = "free"
     #: The whole iteration's motion is applied at once: nothing to do between sub-steps, so
@@ -155,12 +162,15 @@ class FreeCameraPlant:
     tracks = False
 
     def __init__(self):
-        self._wMc = np.eye(4)
+        self._wMc = pin.SE3.Identity()
+        self._quat = np.empty(4)
+        self._rot = np.empty(9)
         self.last_command = _FREE_OK
         self._site = _OpticalSite()
 
     def reset(self, physics, wMc: np.ndarray) -> None:
-        self._wMc = np.array(wMc, dtype=float)
+        wMc = np.asarray(wMc, dtype=float)
+        self._wMc = pin.SE3(wMc[:3, :3].copy(), wMc[:3, 3].copy())
         self._write(physics)
         physics.forward()
 
@@ -169,11 +179,7 @@ class FreeCameraPlant:
         if twist.shape != (6,) or not np.isfinite(twist).all():
             self.last_command = JointCommand(np.zeros(0), Status.INVALID_COMMAND, 0.0, 1.0)
             return Status.INVALID_COMMAND
-        step = pin.exp6(pin.Motion(twist * dt))
-        self._wMc = self._wMc @ step.homogeneous
-        # Re-orthonormalise so thousands of products do not drift off SO(3).
-        u, _, vt = np.linalg.svd(self._wMc[:3, :3])
-        self._wMc[:3, :3] = u @ vt
+        self._wMc = self._wMc * pin.exp6(twist * dt)
         self._write(physics)
         self.last_command = _FREE_OK
         return Status.OK
@@ -183,9 +189,14 @@ class FreeCameraPlant:
         return Status.OK
 
     def _write(self, physics) -> None:
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, self._wMc[:3, :3].reshape(-1))
-        physics.data.mocap_pos[0] = self._wMc[:3, 3]
+        """Give MuJoCo the pose as mocap position and unit quaternion, and keep the rotation
+        of that quaternion (the nearest rotation to the product, to rounding)."""
+        quat, rot, M = self._quat, self._rot, self._wMc
+        mujoco.mju_mat2Quat(quat, M.rotation.reshape(-1))
+        mujoco.mju_normalize4(quat)
+        mujoco.mju_quat2Mat(rot, quat)
+        M.rotation = rot.reshape(3, 3)
+        physics.data.mocap_pos[0] = M.translation
         physics.data.mocap_quat[0] = quat
 
     def camera_pose(self, physics) -> np.ndarray:

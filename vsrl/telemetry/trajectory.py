@@ -103,7 +103,12 @@ class Trajectory:
         spec = self._spec
         # Every value is checked before any is written, so a bad row leaves no partial row.
         for name, value in row:
-            shape = value.shape if isinstance(value, np.ndarray) else np.shape(value)
+            if isinstance(value, np.ndarray):
+                shape = value.shape
+            elif isinstance(value, (int, float)):  # bool and numpy floats included
+                shape = ()
+            else:
+                shape = np.shape(value)
             if shape != spec[name][0]:
                 raise ValueError(f"Trajectory.append: {name} has shape {shape}, expected {spec[name][0]}")
         if self._len == len(self._buf["t"]):
