@@ -107,6 +107,26 @@ def test_twist_moves_the_camera_as_commanded_on_the_paper_clock(plant):
         obs0 = obs1
 
 
+def test_free_camera_integrates_thousands_of_twists_without_leaving_se3():
+    """The free camera's pose after 5000 iterations of a screw motion equals the closed form
+    wMc0 exp(5000 dt xi) to 1e-9 and stays a rotation to 1e-12 (it is re-projected through
+    MuJoCo's unit quaternion every iteration, not re-orthonormalised by SVD)."""
+    import pinocchio as pin
+
+    env = env_for("free", control_dt=1.0, physics_substeps=20)
+    env.task.render_images = False
+    start = env.reset().observation["camera_pose"]
+    xi = np.array([0.001, -0.0005, 0.0002, np.radians(0.3), np.radians(-0.2), np.radians(0.5)])
+    n = 5000
+    for _ in range(n):
+        pose = env.step(xi).observation["camera_pose"]
+    R = pose[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+    expected = start @ pin.exp6(xi * n).homogeneous  # constant twist: one exponential
+    np.testing.assert_allclose(pose, expected, atol=1e-9)
+
+
 def test_twist_is_tracked_at_the_camera_frame_rate_after_the_servo_settles():
     """At 0.04 s the joint servos' lag (a few ms) shows in the first iteration of a new
     command; after it the camera moves as commanded within 3 %, rotation and translation."""
