@@ -71,3 +71,33 @@ def test_learning_cli_smoke(capsys):
     assert main(["learning", "--repeats", "3", "--iteration-ms", "10"]) == 0
     out = capsys.readouterr().out
     assert "share of the full iteration" in out and "torch / numpy" in out
+
+
+def test_render_benchmark_parts_cover_what_they_say():
+    """`vsrl.bench render --parts`: the scene built up part by part at the Table 2 start. With
+    nothing drawn every pixel is the clear colour; the floor fills every pixel the target
+    leaves (so "target + floor" is the cheapest full-image cover); the arm is out of this
+    view; the full scene leaves no pixel empty."""
+    from vsrl.bench.render import PARTS, format_parts, run_render_parts
+
+    rows = run_render_parts("scene_arm_points.xml", starts=("table2",), size="177x144",
+                            rounds=1, frames=2)
+    by = {r.part: r for r in rows}
+    assert list(by) == list(PARTS)
+    assert all(r.ms > 0 and r.samples == 1 for r in rows)
+    assert by["nothing drawn"].background_pixels == 177 * 144
+    assert 0 < by["target"].background_pixels < 177 * 144
+    assert by["target + floor"].background_pixels == 0
+    assert by["full"].background_pixels == 0
+    assert by["target + arm"].background_pixels == by["target"].background_pixels
+    assert "target + floor" in format_parts(rows)
+
+
+def test_render_benchmark_compares_full_and_target_only_scenes():
+    from vsrl.bench.render import format_table, run_render_benchmark
+
+    rows = run_render_benchmark(starts=("table1",), sizes=("177x144",), rounds=1, frames=2,
+                                scenes=["scene_free_points.xml"])
+    assert len(rows) == 1 and rows[0].samples == 1
+    assert rows[0].full_ms > 0 and rows[0].target_ms > 0 and rows[0].backdrop_ms > 0
+    assert "scene_free_points.xml" in format_table(rows)

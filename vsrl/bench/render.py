@@ -78,22 +78,37 @@ def builtin_scenes() -> dict[str, tuple[str, str, str]]:
     return out
 
 
-def target_only_physics(path: Path, target_body: str = "target", also_keep: tuple[str, ...] = ()):
-    """The scene of `path` with every geom deleted but those of `target_body` and its children
-    (and the geoms named in `also_keep`): same bodies, joints, camera, lights and visual
-    settings, so the same qpos and mocap pose put the camera where it is in the full scene."""
+def target_geoms(path: Path, target_body: str = "target") -> set[str]:
+    """Names of the geoms of `target_body` and its children in the scene of `path`."""
     import mujoco
+
+    from vsrl.sim import assets
+
+    spec = assets.load_spec(path)
+    return {g.name for g in spec.body(target_body).find_all(mujoco.mjtObj.mjOBJ_GEOM)}
+
+
+def reduced_physics(path: Path, keep) -> object:
+    """The scene of `path` with every geom deleted whose name ``keep(name)`` rejects: same
+    bodies, joints, camera, lights and visual settings, so the same qpos and mocap pose put the
+    camera where it is in the full scene."""
     from dm_control.mujoco import wrapper as dm_wrapper
 
     from vsrl.sim import assets
     from vsrl.sim.task import ServoPhysics
 
     spec = assets.load_spec(path)
-    keep = {g.name for g in spec.body(target_body).find_all(mujoco.mjtObj.mjOBJ_GEOM)} | set(also_keep)
     for geom in list(spec.geoms):
-        if geom.name not in keep:
+        if not keep(geom.name):
             spec.delete(geom)
     return ServoPhysics.from_model(dm_wrapper.MjModel(spec.compile()))
+
+
+def target_only_physics(path: Path, target_body: str = "target", also_keep: tuple[str, ...] = ()):
+    """The scene of `path` reduced to the geoms of `target_body` and its children (and the
+    geoms named in `also_keep`), see :func:`reduced_physics`."""
+    keep = target_geoms(path, target_body) | set(also_keep)
+    return reduced_physics(path, keep.__contains__)
 
 
 def _state(physics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -163,6 +178,99 @@ def run_render_benchmark(starts=("table1", "table2"), sizes=tuple(SIZES), rounds
     return out
 
 
+#: The surroundings every built-in scene shares (models/world.xml); an arm's geoms are the rest.
+SCENERY = ("floor", "table", "pedestal")
+#: `--parts` variants, each a keep-rule on (geom name, target geom names).
+PARTS = {
+    "nothing drawn": lambda name, target: False,
+    "target": lambda name, target: name in target,
+    "target + floor": lambda name, target: name in target or name == "floor",
+    "target + arm": lambda name, target: name not in SCENERY,
+    "full": lambda name, target: True,
+}
+
+
+@dataclass
+class PartTiming:
+    scene: str
+    start: str
+    size: str
+    part: str  # key of PARTS
+    ms: float  # median render time [ms]
+    samples: int
+    background_pixels: int  # pixels left at the clear colour (nothing drawn there)
+
+
+def run_render_parts(scene: str = "scene_arm_points.xml", starts=("table1", "table2"),
+                     size: str = "640x480", rounds: int = 10, frames: int = 4) -> list[PartTiming]:
+    """Render time of one scene built up part by part (`PARTS`): no geom at all (the scene
+    update, clear and read-back every render pays), the target, the target and the floor, the
+    target and the arm, everything. Interleaved like :func:`run_render_benchmark`; also counts
+    the pixels no geom covers (the clear colour), so a reader sees what each part fills."""
+    from vsrl.sim import assets
+    from vsrl.sim.rendering import WristCamera
+    from vsrl.sim.task import SceneConfig, make_environment
+
+    plant, target, robot = builtin_scenes()[scene]
+    path = assets.MODELS_DIR / scene
+    names = target_geoms(path)
+    env = make_environment(SceneConfig(plant=plant, target=target, robot=robot))
+    physics = {part: reduced_physics(path, lambda n, rule=rule: rule(n, names))
+               for part, rule in PARTS.items()}
+    w, h, grey = SIZES[size]
+    variants = []  # (key, physics, camera, state)
+    for start in starts:
+        env.task.set_start_pose(*STARTS[start])
+        env.reset()
+        state = _state(env.physics)
+        for part, phys in physics.items():
+            variants.append(((start, part), phys, WristCamera(phys, w, h, grey), state))
+    samples: dict[tuple, list[float]] = {v[0]: [] for v in variants}
+    empty: dict[tuple, int] = {}
+    for _ in range(rounds):
+        for key, phys, camera, state in variants:
+            _set_state(phys, state)
+            for i in range(frames):
+                t0 = time.perf_counter()
+                image = camera.render()
+                dt = time.perf_counter() - t0
+                if i:
+                    samples[key].append(dt)
+            if key not in empty:
+                flat = image.reshape(-1, 1 if grey else 3)
+                clear = _clear_colour(physics["nothing drawn"], w, h, grey)
+                empty[key] = int(np.all(flat == clear, axis=1).sum())
+    for _, _, camera, _ in variants:
+        camera.close()
+    return [PartTiming(scene, start, size, part, 1e3 * float(np.median(samples[(start, part)])),
+                       len(samples[(start, part)]), empty[(start, part)])
+            for start in starts for part in PARTS]
+
+
+_CLEAR: dict = {}
+
+
+def _clear_colour(physics, w: int, h: int, grey: bool) -> np.ndarray:
+    """The colour of a pixel no geom covers (a render of the scene with none), once per size."""
+    from vsrl.sim.rendering import WristCamera
+
+    key = (w, h, grey)
+    if key not in _CLEAR:
+        camera = WristCamera(physics, w, h, grey)
+        _CLEAR[key] = camera.render().reshape(-1, 1 if grey else 3)[0].copy()
+        camera.close()
+    return _CLEAR[key]
+
+
+def format_parts(rows: list[PartTiming]) -> str:
+    lines = [f"{'start':<8} {'part':<15} {'ms':>8} {'/ target':>8} {'clear pixels':>13}"]
+    by = {(r.start, r.part): r for r in rows}
+    for r in rows:
+        lines.append(f"{r.start:<8} {r.part:<15} {r.ms:8.2f} {r.ms / by[(r.start, 'target')].ms:8.2f} "
+                     f"{r.background_pixels:13d}")
+    return "\n".join(lines)
+
+
 def format_table(rows: list[RenderTiming]) -> str:
     sizes = list(dict.fromkeys(r.size for r in rows))
     head = f"{'scene':<22} {'start':<8}" + "".join(
@@ -186,6 +294,9 @@ def main(argv=None) -> int:
     p.add_argument("--scenes", help="comma-separated models/ file names (default: all)")
     p.add_argument("--rounds", type=int, default=10)
     p.add_argument("--frames", type=int, default=4, help="renders per variant and round")
+    p.add_argument("--parts", metavar="SCENE", nargs="?", const="scene_arm_points.xml",
+                   help="instead: one scene (default scene_arm_points.xml) built up part by part "
+                        "(nothing drawn, target, + floor, + arm, full) at the first of --sizes")
     p.add_argument("--json", type=Path, help="also write the report as JSON here")
     args = p.parse_args(sys.argv[1:] if argv is None else list(argv))
     starts, sizes = args.starts.split(","), args.sizes.split(",")
@@ -199,7 +310,19 @@ def main(argv=None) -> int:
         p.error(f"unknown scene {unknown}; known: {sorted(known_scenes)}")
     if args.frames < 2 or args.rounds < 1:
         p.error("need --frames >= 2 (the first of each is not timed) and --rounds >= 1")
+    if args.parts is not None and args.parts not in known_scenes:
+        p.error(f"unknown scene {args.parts!r}; known: {sorted(known_scenes)}")
     prepare_process()
+    if args.parts is not None:
+        parts = run_render_parts(args.parts, starts, sizes[0], args.rounds, args.frames)
+        print(machine())
+        print(f"{args.parts} at {sizes[0]}, built up part by part; median of {parts[0].samples} "
+              "renders each, interleaved; clear pixels = pixels no geom covers")
+        print(format_parts(parts))
+        if args.json:
+            args.json.write_text(json.dumps({"machine": machine(), "parts": [asdict(r) for r in parts]},
+                                            indent=2))
+        return 0
     rows = run_render_benchmark(starts, sizes, args.rounds, args.frames,
                                 args.scenes.split(",") if args.scenes else None)
     print(machine())
