@@ -15,12 +15,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.linalg import _umath_linalg
 
 from vsrl.vision.camera import Intrinsics
 from vsrl.vision.interaction import MODES, estimate_interaction_matrix
 
 from vsrl import checks as _checks
+from vsrl.small_linalg import thin_svd
 from .observation import ControlInfo, ControlOutput, IBVSInfo, ServoObservation
 
 
@@ -195,7 +195,7 @@ class IBVS:
         if n_dof < 6:
             L = L[:, :n_dof]
         # One SVD gives the rank, the condition and the pseudo-inverse.
-        u, sv, vt = _thin_svd(L)
+        u, sv, vt = thin_svd(L)
         # numpy's default rank tolerance, applied once so rank and pinv agree.
         tol = sv[0] * max(L.shape) * _EPS if sv.size else 0.0
         rank = int(np.count_nonzero(sv > tol))
@@ -212,17 +212,6 @@ class IBVS:
 
 
 _EPS = float(np.finfo(float).eps)
-
-
-def _thin_svd(L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``np.linalg.svd(L, full_matrices=False)`` for a real float64 matrix L (m, n): the same
-    LAPACK gufunc, so the same bits, without the wrapper's type and shape handling (half the
-    call's cost on an 8 x 6 matrix). A LAPACK non-convergence raises LinAlgError as numpy's does."""
-    try:
-        with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
-            return _umath_linalg.svd_s(L, signature="d->ddd")
-    except FloatingPointError:
-        raise np.linalg.LinAlgError("SVD did not converge") from None
 
 
 def _pinv_from_svd(u: np.ndarray, s: np.ndarray, vt: np.ndarray) -> np.ndarray:

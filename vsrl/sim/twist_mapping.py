@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsrl.sim.status import Status
+from vsrl.small_linalg import singular_values, solve
 
 
 @dataclass(frozen=True)
@@ -106,27 +107,29 @@ def map_twist(twist: np.ndarray, jacobian: np.ndarray, q: np.ndarray, lower: np.
     for the rules. `q_rest`: rest posture of a redundant arm (n > 6); ignored for n <= 6."""
     n = jacobian.shape[1]
     twist = np.asarray(twist, dtype=float)
-    if twist.shape != (6,) or not np.isfinite(twist).all():
+    if twist.shape != (6,) or not all(map(math.isfinite, twist.tolist())):
         return JointCommand(np.zeros(n), Status.INVALID_COMMAND, 0.0, float("nan"))
-    sv = np.linalg.svd(jacobian, compute_uv=False)
+    sv = singular_values(jacobian)
     condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
     scale = singularity_scale(condition, cfg)
     if scale == 0.0:
         return JointCommand(np.zeros(n), Status.SINGULARITY_HALT, 0.0, condition)
     JJt = jacobian @ jacobian.T + _damping_term(cfg.damping)
-    qdot = scale * (jacobian.T @ np.linalg.solve(JJt, twist))
+    qdot = scale * (jacobian.T @ solve(JJt, twist))
     if n > 6 and q_rest is not None:
         qdot = qdot + scale * nullspace_motion(jacobian, np.asarray(q, float), q_rest, cfg)
-    peak = float(np.abs(qdot).max())
+    # The checks below on Python floats: the same comparisons and sums as numpy's on (n,)
+    # arrays, without a dozen array calls per mapping (the loop maps 5 times an iteration).
+    peak = max(map(abs, qdot.tolist()))
     if peak > cfg.max_joint_speed:
         factor = cfg.max_joint_speed / peak
         qdot *= factor
         scale *= factor
     margin = cfg.limit_margin_rad
-    toward_lower = (q <= lower + margin) & (qdot < 0)
-    toward_upper = (q >= upper - margin) & (qdot > 0)
-    if (toward_lower | toward_upper).any():
-        return JointCommand(np.zeros(n), Status.JOINT_LIMIT_HALT, 0.0, condition)
+    for qi, lo, up, vi in zip(np.asarray(q, float).tolist(), np.asarray(lower, float).tolist(),
+                              np.asarray(upper, float).tolist(), qdot.tolist()):
+        if (qi <= lo + margin and vi < 0) or (qi >= up - margin and vi > 0):
+            return JointCommand(np.zeros(n), Status.JOINT_LIMIT_HALT, 0.0, condition)
     return JointCommand(qdot, Status.OK, scale, condition)
 
 

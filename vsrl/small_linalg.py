@@ -1,0 +1,55 @@
+"""numpy.linalg's LAPACK routines for the loop's small matrices, without numpy's wrappers.
+
+On an 8 x 6 interaction matrix or a 6 x 6 Jacobian the wrappers of ``np.linalg.svd`` and
+``np.linalg.solve`` (array conversion, type resolution, result casting, result records) cost
+about as much as LAPACK itself, and the servo loop calls them up to a dozen times an iteration
+(issue 14). These functions call the same ``numpy.linalg._umath_linalg`` gufuncs with the same
+signatures, so the results are bit for bit numpy's, under the same floating-point error state;
+a LAPACK failure raises ``numpy.linalg.LinAlgError`` as numpy does. Inputs must already be
+real float64 arrays of the right shape (callers build them); anything else goes through numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.linalg import LinAlgError, _umath_linalg
+
+__all__ = ["singular_values", "solve", "thin_svd"]
+
+
+def _is_f64(*arrays: np.ndarray) -> bool:
+    return all(type(a) is np.ndarray and a.dtype == np.float64 for a in arrays)
+
+
+def thin_svd(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.linalg.svd(a, full_matrices=False)`` of a real (m, n) matrix: u (m, k), s (k,)
+    descending, vt (k, n), k = min(m, n)."""
+    if not (_is_f64(a) and a.ndim == 2):
+        return tuple(np.linalg.svd(a, full_matrices=False))
+    try:
+        with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
+            return _umath_linalg.svd_s(a, signature="d->ddd")
+    except FloatingPointError:
+        raise LinAlgError("SVD did not converge") from None
+
+
+def singular_values(a: np.ndarray) -> np.ndarray:
+    """``np.linalg.svd(a, compute_uv=False)`` of a real (m, n) matrix: (k,) descending."""
+    if not (_is_f64(a) and a.ndim == 2):
+        return np.linalg.svd(a, compute_uv=False)
+    try:
+        with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
+            return _umath_linalg.svd(a, signature="d->d")
+    except FloatingPointError:
+        raise LinAlgError("SVD did not converge") from None
+
+
+def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(a, b)`` for a real square (n, n) matrix and a vector b (n,)."""
+    if not (_is_f64(a, b) and a.ndim == 2 and b.ndim == 1 and a.shape[0] == a.shape[1] == b.shape[0]):
+        return np.linalg.solve(a, b)
+    try:
+        with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
+            return _umath_linalg.solve1(a, b, signature="dd->d")
+    except FloatingPointError:
+        raise LinAlgError("Singular matrix") from None
