@@ -127,6 +127,26 @@ def test_free_camera_integrates_thousands_of_twists_without_leaving_se3():
     np.testing.assert_allclose(pose, expected, atol=1e-9)
 
 
+def test_free_camera_pose_update_equals_a_full_forward():
+    """A kinematic scene recomputes only its position stages after a step
+    (ServoPhysics.update_poses); the observed pose and the rendered image are those of a full
+    mj_forward, bit for bit."""
+    env = env_for("free", control_dt=1.0, physics_substeps=20)
+    env.reset()
+    physics, camera = env.physics, env.task.camera
+    assert physics.kinematic
+    for step in (IBVS_STEP, ACTION_WX):
+        obs = env.step(step).observation
+        data = physics.data
+        fields = [np.array(getattr(data, f)) for f in ("site_xpos", "site_xmat", "geom_xpos",
+                                                        "geom_xmat", "cam_xpos", "cam_xmat", "light_xpos")]
+        physics.forward()
+        for f, before in zip(("site_xpos", "site_xmat", "geom_xpos", "geom_xmat", "cam_xpos",
+                              "cam_xmat", "light_xpos"), fields):
+            np.testing.assert_array_equal(getattr(data, f), before, err_msg=f)
+        np.testing.assert_array_equal(camera.render(), obs["image"])
+
+
 def test_twist_is_tracked_at_the_camera_frame_rate_after_the_servo_settles():
     """At 0.04 s the joint servos' lag (a few ms) shows in the first iteration of a new
     command; after it the camera moves as commanded within 3 %, rotation and translation."""

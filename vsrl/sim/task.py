@@ -15,6 +15,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 from dm_control import mujoco as dm_mujoco
 from dm_control.mujoco import wrapper as dm_wrapper
@@ -92,11 +93,31 @@ class ServoPhysics(dm_mujoco.Physics):
     substep_hook = None
     hook_every: int = 1
 
+    @property
+    def kinematic(self) -> bool:
+        """No joints and no actuator state (the free camera: a mocap body): every pose follows
+        from the mocap state alone, and a MuJoCo step integrates nothing but the clock."""
+        model = self.model
+        return model.nq == 0 and model.na == 0
+
+    def update_poses(self) -> None:
+        """Recompute what depends on positions after they changed: ``forward()``, or for a
+        kinematic scene only its position stages (kinematics, centres of mass, cameras and
+        lights), which are all a kinematic scene's observation and render read, bit for bit
+        as ``forward()`` computes them, at a sixth of its cost (issue 14)."""
+        if self.kinematic:
+            m, d = self.model.ptr, self.data.ptr
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_camlight(m, d)
+        else:
+            self.forward()
+
     def step(self, nstep: int = 1) -> None:
         try:
             if self.substep_hook is None:
                 model = self.model
-                if model.nq == 0 and model.na == 0:
+                if self.kinematic:
                     # A kinematic scene (the free camera: a mocap body, no joints, no
                     # actuator state): MuJoCo's sub-steps integrate nothing but the clock,
                     # and after_step's forward() computes every pose from the mocap state.
@@ -184,7 +205,7 @@ class VisualServoTask(base.Task):
     def after_step(self, physics: ServoPhysics) -> None:
         # mj_step leaves positions-dependent quantities (site poses) at the state before its
         # last integration; recompute them so the observation is the camera where it is now.
-        physics.forward()
+        physics.update_poses()
         if physics.physics_error is not None:
             self.status = Status.PHYSICS_ERROR
 
