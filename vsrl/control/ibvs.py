@@ -156,12 +156,14 @@ class IBVS:
 
     def usable(self, obs: ServoObservation) -> np.ndarray:
         """Mask (N,) of points Eq 5 can use: visible, and with a depth if the mode needs one."""
-        mask = obs.visible.copy()
-        if self.config.interaction != "desired":
-            depth = obs.depth
-            # NaN > 0 is False (and raises no warning), so only infinities need isfinite.
-            mask &= (depth > 0) & np.isfinite(depth)
-        return mask
+        return np.array(self._usable(obs), dtype=bool)
+
+    def _usable(self, obs: ServoObservation) -> list[bool]:
+        # On Python values: the handful of points costs less than four numpy calls.
+        if self.config.interaction == "desired":
+            return obs.visible.tolist()
+        # 0 < z < inf is (z > 0) & isfinite(z); NaN fails both comparisons.
+        return [v and 0.0 < z < math.inf for v, z in zip(obs.visible.tolist(), obs.depth.tolist())]
 
     def compute(self, obs: ServoObservation) -> ControlOutput:
         """Twist (6,) [m/s, rad/s] for this iteration; see the module docstring.
@@ -179,14 +181,15 @@ class IBVS:
         if obs.n_points != self.uv_desired.shape[0]:
             raise ValueError(f"observation has {obs.n_points} points, controller expects {self.uv_desired.shape[0]}")
         cfg = self.config
-        mask = self.usable(obs)
-        n = int(np.count_nonzero(mask))
+        usable = self._usable(obs)
+        n = sum(usable)
         if n < cfg.min_points or n == 0:
             return ControlOutput.zero(False, "too few points", _info(IBVSInfo(n_points=n)))
 
-        if n == mask.shape[0]:  # every point: no fancy-indexing copies
+        if n == len(usable):  # every point: no fancy-indexing copies
             uv, Z, uv_d, Z_d = obs.uv, obs.depth, self.uv_desired, self.Z_desired
         else:
+            mask = np.array(usable, dtype=bool)
             uv, Z, uv_d, Z_d = obs.uv[mask], obs.depth[mask], self.uv_desired[mask], self.Z_desired[mask]
         error = (uv - uv_d).reshape(-1)
         enorm = math.sqrt(error.dot(error))  # = np.linalg.norm(error)
@@ -197,8 +200,9 @@ class IBVS:
         # One SVD gives the rank, the condition and the pseudo-inverse.
         u, sv, vt = thin_svd(L)
         # numpy's default rank tolerance, applied once so rank and pinv agree.
-        tol = sv[0] * max(L.shape) * _EPS if sv.size else 0.0
-        rank = int(np.count_nonzero(sv > tol))
+        sv_list = sv.tolist()
+        tol = sv_list[0] * max(L.shape) * _EPS if sv_list else 0.0
+        rank = sum(x > tol for x in sv_list)
         lam = cfg.gain(enorm)
         condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
         if rank < n_dof:
@@ -218,9 +222,10 @@ def _pinv_from_svd(u: np.ndarray, s: np.ndarray, vt: np.ndarray) -> np.ndarray:
     """``np.linalg.pinv`` (default cutoff 1e-15 x the largest singular value) from the thin
     SVD ``u (m, k), s (k,), vt (k, n)``: the same operations in the same order, so the
     result is bit-identical to ``np.linalg.pinv`` of the matrix, without a second SVD."""
-    large = s > 1e-15 * s.max()
-    s_inv = np.zeros_like(s)
-    np.divide(1.0, s, where=large, out=s_inv)
+    # s is LAPACK's, sorted descending: s[0] is s.max(); 1.0 / x is numpy's divide, elementwise.
+    values = s.tolist()
+    cut = 1e-15 * values[0]
+    s_inv = np.array([1.0 / x if x > cut else 0.0 for x in values])
     return vt.T @ (s_inv[:, None] * u.T)
 
 
