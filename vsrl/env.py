@@ -382,10 +382,11 @@ class ServoEnv:
                              reward=math.nan, iteration=iteration, status=status)
         uv, visible, Z_hat, stale = self._deliver(raw["image"], oMc, first=previous is None)
         self._stale_for = self._stale_for + 1 if stale else 0
-        all_visible = bool(visible.all())
+        seen = visible.tolist()  # a few points: Python's all / any beat numpy's reductions
+        all_visible = all(seen)
         enorm = error_norm(uv, self.uv_desired) if all_visible else math.nan
         converged = all_visible and enorm < cfg.tolerance_px
-        self._lost_for = 0 if visible.any() else self._lost_for + 1
+        self._lost_for = 0 if any(seen) else self._lost_for + 1
         if converged:
             status = CONVERGED
         elif self._lost_for >= cfg.lost_target_iterations:

@@ -9,6 +9,7 @@ Both take a camera twist [vx vy vz wx wy wz] in the optical frame (m/s, rad/s) a
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import mujoco
@@ -32,11 +33,15 @@ def site_pose(physics, name: str) -> np.ndarray:
     return site_pose_by_id(physics, physics.model.site(name).id)
 
 
+_EYE4 = np.eye(4)
+_EYE4.setflags(write=False)
+
+
 def site_pose_by_id(physics, site_id: int) -> np.ndarray:
     """4x4 world pose of the MuJoCo site with index ``site_id`` (for the per-iteration path:
     the id looked up once, no named indexing)."""
     data = physics.data
-    M = np.eye(4)
+    M = _EYE4.copy()
     M[:3, :3] = data.site_xmat[site_id].reshape(3, 3)
     M[:3, 3] = data.site_xpos[site_id]
     return M
@@ -176,7 +181,7 @@ class FreeCameraPlant:
 
     def apply_twist(self, physics, twist: np.ndarray, dt: float) -> Status:
         twist = np.asarray(twist, dtype=float)
-        if twist.shape != (6,) or not np.isfinite(twist).all():
+        if twist.shape != (6,) or not all(map(math.isfinite, twist.tolist())):
             self.last_command = JointCommand(np.zeros(0), Status.INVALID_COMMAND, 0.0, 1.0)
             return Status.INVALID_COMMAND
         self._wMc = self._wMc * pin.exp6(twist * dt)

@@ -15,15 +15,19 @@ from .camera import MIN_DEPTH, Intrinsics
 
 def _check_pose(M: np.ndarray, name: str) -> np.ndarray:
     M = np.asarray(M, dtype=float)
-    if M.shape != (4, 4) or not np.isfinite(M).all():
+    if M.shape != (4, 4) or not all(map(math.isfinite, M.ravel().tolist())):
         raise ValueError(f"{name} must be a finite 4x4 homogeneous matrix, got shape {M.shape}")
     return M
+
+
+_EYE4 = np.eye(4)
+_EYE4.setflags(write=False)
 
 
 def _inverse(aMb: np.ndarray) -> np.ndarray:
     # Unchecked: callers have checked aMb.
     R, t = aMb[:3, :3], aMb[:3, 3]
-    bMa = np.eye(4)
+    bMa = _EYE4.copy()
     bMa[:3, :3] = R.T
     bMa[:3, 3] = -R.T @ t
     return bMa

@@ -34,7 +34,7 @@ def _check(p: np.ndarray, Z: np.ndarray, pname: str) -> tuple[np.ndarray, np.nda
     if Z.shape != (p.shape[0],):
         raise ValueError(f"Z must have shape ({p.shape[0]},), got {Z.shape}")
     # NaN <= 0 is False, so NaN (unknown) passes; no errstate needed for a comparison.
-    if (Z <= 0).any():
+    if any(z <= 0 for z in Z.tolist()):
         raise ValueError("depths Z must be positive (NaN marks unknown)")
     return p, Z
 
