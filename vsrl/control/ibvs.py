@@ -204,7 +204,7 @@ class IBVS:
         tol = sv_list[0] * max(L.shape) * _EPS if sv_list else 0.0
         rank = sum(x > tol for x in sv_list)
         lam = cfg.gain(enorm)
-        condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+        condition = sv_list[0] / sv_list[-1] if sv_list[-1] > 0 else math.inf
         if rank < n_dof:
             return ControlOutput.zero(False, f"rank-deficient interaction matrix ({rank} < {n_dof})",
                                       _info(IBVSInfo(enorm, lam, rank, condition, n)))

@@ -146,6 +146,10 @@ class ArmPlant:
         return self.kinematics.joint_origins(physics.data.qpos)
 
 
+#: The free camera's joint positions and velocities: none (read-only, so one array serves).
+_NO_JOINTS = np.zeros(0)
+_NO_JOINTS.setflags(write=False)
+
 #: The free camera's command after every valid twist (immutable: shared).
 _FREE_OK = JointCommand(np.zeros(0), Status.OK, 1.0, 1.0)
 
@@ -208,10 +212,10 @@ class FreeCameraPlant:
         return self._site.pose(physics)
 
     def joint_positions(self, physics) -> np.ndarray:
-        return np.zeros(0)
+        return _NO_JOINTS
 
     def joint_velocities(self, physics) -> np.ndarray:
-        return np.zeros(0)
+        return _NO_JOINTS
 
     def link_positions(self, physics) -> np.ndarray:
         return self.camera_pose(physics)[:3, 3][None, :]

@@ -48,21 +48,20 @@ _SCALAR_MAX_POINTS = 16
 def _fill_scalar(uv: np.ndarray, Z: np.ndarray, K: Intrinsics) -> np.ndarray:
     """``_fill`` of the pixel interaction matrix for a few points: (2N, 6)."""
     u0, v0, fu, fv = K.u0, K.v0, K.fu, K.fv
-    rows = []
-    nan_row = [math.nan] * 6
+    values = []  # row after row, flat: one conversion to an array at the end
+    nan_rows = [math.nan] * 12
     for (u, v), z in zip(uv.tolist(), Z.tolist()):
         x = (u - u0) / fu
         y = (v - v0) / fv
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            rows.append(nan_row)
-            rows.append(nan_row)
+            values += nan_rows
             continue
         iz = 1.0 / z
         xy = x * y
         # Each entry as in _fill: the unscaled value first, then times fu (row x) or fv (row y).
-        rows.append([(-iz) * fu, 0.0 * fu, (x * iz) * fu, xy * fu, (-(1.0 + x * x)) * fu, y * fu])
-        rows.append([0.0 * fv, (-iz) * fv, (y * iz) * fv, (1.0 + y * y) * fv, (-xy) * fv, (-x) * fv])
-    return np.array(rows, dtype=float).reshape(-1, 6)
+        values += ((-iz) * fu, 0.0 * fu, (x * iz) * fu, xy * fu, (-(1.0 + x * x)) * fu, y * fu,
+                   0.0 * fv, (-iz) * fv, (y * iz) * fv, (1.0 + y * y) * fv, (-xy) * fv, (-x) * fv)
+    return np.array(values, dtype=float).reshape(-1, 6)
 
 
 def _fill(x: np.ndarray, y: np.ndarray, Z: np.ndarray, sx: float, sy: float) -> np.ndarray:
