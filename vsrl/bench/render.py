@@ -123,6 +123,26 @@ def _set_state(physics, state) -> None:
     physics.forward()
 
 
+def _time_interleaved(variants, rounds: int, frames: int) -> tuple[dict, dict]:
+    """Render every (key, physics, camera, state) variant `frames` times a round, `rounds`
+    rounds, in turn, so a shared machine's load falls on all alike. Returns each key's render
+    times [s] (all but the first of each round's frames, which pays for switching GL context
+    and scene state) and its first image."""
+    samples: dict[tuple, list[float]] = {v[0]: [] for v in variants}
+    images: dict[tuple, np.ndarray] = {}
+    for _ in range(rounds):
+        for key, physics, camera, state in variants:
+            _set_state(physics, state)
+            for i in range(frames):
+                t0 = time.perf_counter()
+                image = camera.render()
+                dt = time.perf_counter() - t0
+                if i:
+                    samples[key].append(dt)
+            images.setdefault(key, image)
+    return samples, images
+
+
 def run_render_benchmark(starts=("table1", "table2"), sizes=tuple(SIZES), rounds: int = 10,
                          frames: int = 4, scenes: list[str] | None = None) -> list[RenderTiming]:
     """Median render times of every (scene, start, size), full and target-only.
@@ -154,16 +174,7 @@ def run_render_benchmark(starts=("table1", "table2"), sizes=tuple(SIZES), rounds
                                       ("backdrop", backdrop)):
                     variants.append(((name, start, size, kind), physics,
                                      WristCamera(physics, w, h, grey), state))
-    samples: dict[tuple, list[float]] = {v[0]: [] for v in variants}
-    for _ in range(rounds):
-        for key, physics, camera, state in variants:
-            _set_state(physics, state)
-            for i in range(frames):
-                t0 = time.perf_counter()
-                camera.render()
-                dt = time.perf_counter() - t0
-                if i:
-                    samples[key].append(dt)
+    samples, _ = _time_interleaved(variants, rounds, frames)
     out = []
     for name in names:
         for start in starts:
@@ -225,41 +236,17 @@ def run_render_parts(scene: str = "scene_arm_points.xml", starts=("table1", "tab
         state = _state(env.physics)
         for part, phys in physics.items():
             variants.append(((start, part), phys, WristCamera(phys, w, h, grey), state))
-    samples: dict[tuple, list[float]] = {v[0]: [] for v in variants}
-    empty: dict[tuple, int] = {}
-    for _ in range(rounds):
-        for key, phys, camera, state in variants:
-            _set_state(phys, state)
-            for i in range(frames):
-                t0 = time.perf_counter()
-                image = camera.render()
-                dt = time.perf_counter() - t0
-                if i:
-                    samples[key].append(dt)
-            if key not in empty:
-                flat = image.reshape(-1, 1 if grey else 3)
-                clear = _clear_colour(physics["nothing drawn"], w, h, grey)
-                empty[key] = int(np.all(flat == clear, axis=1).sum())
+    samples, images = _time_interleaved(variants, rounds, frames)
+    empty = {}
+    for (start, part), image in images.items():
+        flat = image.reshape(-1, 1 if grey else 3)
+        clear = images[(start, "nothing drawn")].reshape(-1, 1 if grey else 3)[0]
+        empty[(start, part)] = int(np.all(flat == clear, axis=1).sum())
     for _, _, camera, _ in variants:
         camera.close()
     return [PartTiming(scene, start, size, part, 1e3 * float(np.median(samples[(start, part)])),
                        len(samples[(start, part)]), empty[(start, part)])
             for start in starts for part in PARTS]
-
-
-_CLEAR: dict = {}
-
-
-def _clear_colour(physics, w: int, h: int, grey: bool) -> np.ndarray:
-    """The colour of a pixel no geom covers (a render of the scene with none), once per size."""
-    from vsrl.sim.rendering import WristCamera
-
-    key = (w, h, grey)
-    if key not in _CLEAR:
-        camera = WristCamera(physics, w, h, grey)
-        _CLEAR[key] = camera.render().reshape(-1, 1 if grey else 3)[0].copy()
-        camera.close()
-    return _CLEAR[key]
 
 
 def format_parts(rows: list[PartTiming]) -> str:

@@ -33,15 +33,11 @@ def site_pose(physics, name: str) -> np.ndarray:
     return site_pose_by_id(physics, physics.model.site(name).id)
 
 
-_EYE4 = np.eye(4)
-_EYE4.setflags(write=False)
-
-
 def site_pose_by_id(physics, site_id: int) -> np.ndarray:
     """4x4 world pose of the MuJoCo site with index ``site_id`` (for the per-iteration path:
     the id looked up once, no named indexing)."""
     data = physics.data
-    M = _EYE4.copy()
+    M = np.eye(4)
     M[:3, :3] = data.site_xmat[site_id].reshape(3, 3)
     M[:3, 3] = data.site_xpos[site_id]
     return M
@@ -151,7 +147,7 @@ _NO_JOINTS = np.zeros(0)
 _NO_JOINTS.setflags(write=False)
 
 #: The free camera's command after every valid twist (immutable: shared).
-_FREE_OK = JointCommand(np.zeros(0), Status.OK, 1.0, 1.0)
+_FREE_OK = JointCommand(_NO_JOINTS, Status.OK, 1.0, 1.0)
 
 
 class FreeCameraPlant:

@@ -120,7 +120,7 @@ class ServoPhysics(dm_mujoco.Physics):
                 if self.kinematic:
                     # A kinematic scene (the free camera: a mocap body, no joints, no
                     # actuator state): MuJoCo's sub-steps integrate nothing but the clock,
-                    # and after_step's forward() computes every pose from the mocap state.
+                    # and after_step's update_poses() computes every pose from the mocap state.
                     # Advance the clock as mj_step does (one addition per step, the same
                     # floating-point sums) and skip the rest.
                     data, h = self.data, model.opt.timestep

@@ -20,14 +20,10 @@ def _check_pose(M: np.ndarray, name: str) -> np.ndarray:
     return M
 
 
-_EYE4 = np.eye(4)
-_EYE4.setflags(write=False)
-
-
 def _inverse(aMb: np.ndarray) -> np.ndarray:
     # Unchecked: callers have checked aMb.
     R, t = aMb[:3, :3], aMb[:3, 3]
-    bMa = _EYE4.copy()
+    bMa = np.eye(4)
     bMa[:3, :3] = R.T
     bMa[:3, 3] = -R.T @ t
     return bMa
