@@ -63,6 +63,20 @@ def test_loop_benchmark_smoke(tmp_path):
         assert math.isfinite(r.stages_ms[stage]) and r.stages_ms[stage] >= 0, stage
     assert r.database_size == 550
     assert r.ratio > 0 and "ratio full iteration" in r.format()
+    # The plant's own step (mapping + MuJoCo + re-maps) at the start pose, with and without
+    # a render: the arm maps the twist there without halting, and the pair includes the step.
+    assert r.plant_ok_fraction == 1.0
+    assert 0 < r.plant_step_ms < r.plant_pair_ms and r.plant_ratio > 0
+    assert "plant step with a typical twist" in r.format()
+
+
+def test_typical_twist_is_the_median_moving_one():
+    from vsrl.bench.loop import typical_twist
+
+    twists = np.zeros((5, 6))
+    twists[1, 0], twists[3, 0], twists[4, 0] = 3.0, 1.0, 2.0
+    np.testing.assert_array_equal(typical_twist(twists), twists[4])
+    assert typical_twist(np.zeros((3, 6))) is None
 
 
 def test_learning_cli_smoke(capsys):

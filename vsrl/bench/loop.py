@@ -2,7 +2,8 @@
 physics control step plus one wrist-camera render in the same process and scene.
 
 Stages (per-iteration medians, ms): render (`task.camera.render`), physics
-(`physics.step(n_sub_steps)`), twist mapping (`plant.apply_twist`: Pinocchio Jacobian + DLS),
+(`physics.step(n_sub_steps)`), twist tracking (the arm's re-maps of the held twist between
+sub-steps, `plant.track`, part of physics), twist mapping (`plant.apply_twist`: Pinocchio Jacobian + DLS),
 blob detection (`detect_blobs`), tracking (`tracker.update`), depth (PnP), features
 (`features.measure`, all of the feature pipeline), controller (`controller.compute`, which
 starts or runs the training pass), training (one pass: targets + fit, `agent._train_on`),
@@ -13,6 +14,12 @@ With background training and logging (the defaults), "training" and "log writer"
 worker threads during the env step: they cost the loop only what shows in "waiting for
 training", "logging" and a slower render when the cores are shared.
 The full iteration is the wall time between two consecutive iterations of `run_episode`.
+
+Two references. "Bare step + render" is MuJoCo's n_sub_steps alone (joint velocities held,
+no twist tracking) plus one render, before and after the episode. "Plant step + render" adds
+what the arm's step costs in the loop besides the integration: the episode's typical twist
+mapped to joint velocities and re-mapped between sub-steps, timed at the start pose after
+the episode (`plant_step`).
 """
 
 from __future__ import annotations
@@ -24,9 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from .common import fill_database, load_task, machine, prepare_process
+from vsrl.sim.status import Status
+
 from .timing import StageTimer, time_calls
 
-STAGE_ORDER = ("render", "physics", "twist mapping", "blob detection", "tracking", "depth",
+STAGE_ORDER = ("render", "physics", "twist tracking", "twist mapping", "blob detection", "tracking", "depth",
                "features", "controller", "training", "waiting for training", "logging",
                "log writer", "env step", "full iteration")
 
@@ -44,6 +53,13 @@ class LoopReport:
     status: str
     database_size: int
     settings: dict = field(default_factory=dict)
+    #: The plant's control step with a typical twist held and tracked (mapping + MuJoCo +
+    #: re-maps) at the start pose [ms], that step + a render [ms], and full / (step + render);
+    #: NaN without a twist.
+    plant_step_ms: float = float("nan")
+    plant_pair_ms: float = float("nan")
+    plant_ratio: float = float("nan")
+    plant_ok_fraction: float = float("nan")  # of those steps, mapped without a halt
 
     def format(self) -> str:
         lines = [f"loop benchmark: {self.settings.get('task')} ({self.iterations} iterations, "
@@ -60,12 +76,18 @@ class LoopReport:
         lines += [f"bare physics step {self.bare_physics_ms:.3f} ms + render {self.bare_render_ms:.3f} ms"
                   f" = {self.bare_ms:.3f} ms (median of step+render pairs)",
                   f"ratio full iteration / (bare step + render) = {self.ratio:.2f}"]
+        if np.isfinite(self.plant_step_ms):
+            lines += [f"plant step with a typical twist held and tracked (mapping + MuJoCo + re-maps) "
+                      f"{self.plant_step_ms:.3f} ms ({100 * self.plant_ok_fraction:.0f} % mapped "
+                      f"without a halt); with a render {self.plant_pair_ms:.3f} ms (median of pairs)",
+                      f"ratio full iteration / (plant step + render) = {self.plant_ratio:.2f}"]
         return "\n".join(lines)
 
 
 def bare_step_render(env, repeats: int) -> tuple[float, float, float]:
-    """Median [s] of one control step of physics (n_sub_steps, controls held) plus one render,
-    and of each alone, using the unwrapped methods of the same physics and camera."""
+    """Median [s] of one control step of MuJoCo alone (n_sub_steps with the joint velocities
+    held: the twist tracking between sub-steps suspended) plus one render, and of each alone,
+    using the unwrapped methods of the same physics and camera."""
     physics, camera = env.physics, env.task.camera
     step = getattr(physics.step, "__wrapped__", physics.step)
     render = getattr(camera.render, "__wrapped__", camera.render)
@@ -75,10 +97,52 @@ def bare_step_render(env, repeats: int) -> tuple[float, float, float]:
         step(n_sub)
         render()
 
-    pair = time_calls(both, repeats)
-    phys = time_calls(lambda: step(n_sub), repeats)
-    rend = time_calls(render, repeats)
+    hook, physics.substep_hook = physics.substep_hook, None
+    try:
+        pair = time_calls(both, repeats)
+        phys = time_calls(lambda: step(n_sub), repeats)
+        rend = time_calls(render, repeats)
+    finally:
+        physics.substep_hook = hook
     return float(np.median(pair)), float(np.median(phys)), float(np.median(rend))
+
+
+def plant_step_render(env, twist: np.ndarray, repeats: int) -> tuple[float, float, float]:
+    """The plant's whole control step as the loop runs it, then one render: ``twist`` (6,)
+    mapped to joint velocities (``apply_twist``, the task's before_step) and n_sub_steps of
+    MuJoCo with the twist re-mapped between them (the arm's tracking hook). The twist's sign
+    alternates so that the arm stays where it is over the repeats. Returns (median [s] of
+    step + render pairs, median [s] of the step alone, the fraction of steps mapped without a
+    halt: a halted plant skips the re-maps)."""
+    physics, plant, camera = env.physics, env.task.plant, env.task.camera
+    step = getattr(physics.step, "__wrapped__", physics.step)
+    apply = getattr(plant.apply_twist, "__wrapped__", plant.apply_twist)
+    render = getattr(camera.render, "__wrapped__", camera.render)
+    n_sub, dt = env._n_sub_steps, env.task.config.control_dt
+    signs, ok = [1.0], []
+
+    def one():
+        signs[0] = -signs[0]
+        ok.append(apply(physics, signs[0] * twist, dt) == Status.OK)
+        step(n_sub)
+
+    def both():
+        one()
+        render()
+
+    pair = time_calls(both, repeats)
+    alone = time_calls(one, repeats)
+    return float(np.median(pair)), float(np.median(alone)), float(np.mean(ok))
+
+
+def typical_twist(twists: np.ndarray) -> np.ndarray | None:
+    """The applied twist (6,) of median norm among an episode's non-zero ones (T, 6), or None."""
+    norms = np.linalg.norm(twists, axis=1)
+    moving = np.flatnonzero(norms > 0)
+    if len(moving) == 0:
+        return None
+    order = moving[np.argsort(norms[moving])]
+    return twists[order[len(order) // 2]].copy()
 
 
 def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 600,
@@ -121,6 +185,8 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
     timer.wrap(env.task.camera, "render", "render")
     timer.wrap(env.physics, "step", "physics")
     timer.wrap(env.task.plant, "apply_twist", "twist mapping")
+    if getattr(env.task.plant, "tracks", False):
+        timer.wrap(env.task.plant, "track", "twist tracking")  # inside "physics"
     timer.wrap(env, "step", "env step")
     timer.wrap(servo.features, "measure", "features")
     timer.wrap(servo.features, "detect", "blob detection")
@@ -139,6 +205,11 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
         result = run_episode(servo, ep.controller, seed=cfg.run.seed, recorder=recorder,
                              progress=lambda k, e, i: timer.end_iteration())
         bare_after = bare_step_render(env, bare_repeats // 2)
+        twist = typical_twist(result.trajectory.arrays()["twist"])
+        # At the start pose: an episode may end where the arm halts (a singularity, a limit).
+        servo.reset(seed=cfg.run.seed)
+        plant = (plant_step_render(env, twist, bare_repeats // 2) if twist is not None
+                 else (float("nan"),) * 3)
     finally:
         recorder.close()
         if tmp is not None:
@@ -148,10 +219,12 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
         del values[:1]
     stages = timer.medians_ms()
     bare = 1e3 * float(np.median([bare_before[0], bare_after[0]]))
+    bare_render_ms = 1e3 * float(np.median([bare_before[2], bare_after[2]]))
     report = LoopReport(
         stages_ms=stages, bare_ms=bare,
         bare_physics_ms=1e3 * float(np.median([bare_before[1], bare_after[1]])),
-        bare_render_ms=1e3 * float(np.median([bare_before[2], bare_after[2]])),
+        bare_render_ms=bare_render_ms, plant_pair_ms=1e3 * plant[0], plant_step_ms=1e3 * plant[1],
+        plant_ok_fraction=plant[2], plant_ratio=stages["full iteration"] / (1e3 * plant[0]),
         ratio=stages["full iteration"] / bare, iterations=result.iterations, status=result.status,
         database_size=len(agent.database) if agent is not None else 0,
         settings={"task": str(task), "size": f"{cfg.scene.width}x{cfg.scene.height}",
