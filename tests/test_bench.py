@@ -2,6 +2,7 @@
 `python -m vsrl.bench loop|learning`. No assertion on timings (the machine is shared)."""
 
 import math
+import os
 
 import numpy as np
 import torch
@@ -68,6 +69,7 @@ def test_loop_benchmark_smoke(tmp_path):
     assert r.plant_ok_fraction == 1.0
     assert 0 < r.plant_step_ms < r.plant_pair_ms and r.plant_ratio > 0
     assert "plant step with a typical twist" in r.format()
+    assert 0 < r.cores_used <= (os.cpu_count() or 1) + 0.05  # CPU time / wall time
 
 
 def test_typical_twist_is_the_median_moving_one():

@@ -24,7 +24,9 @@ the episode (`plant_step`).
 
 from __future__ import annotations
 
+import os
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,6 +62,8 @@ class LoopReport:
     plant_pair_ms: float = float("nan")
     plant_ratio: float = float("nan")
     plant_ok_fraction: float = float("nan")  # of those steps, mapped without a halt
+    #: CPU time of the whole process during the episode / its wall time (2 = both cores busy).
+    cores_used: float = float("nan")
 
     def format(self) -> str:
         lines = [f"loop benchmark: {self.settings.get('task')} ({self.iterations} iterations, "
@@ -70,6 +74,8 @@ class LoopReport:
         for name in STAGE_ORDER:
             if name in self.stages_ms:
                 lines.append(f"{name:<16} {self.stages_ms[name]:>10.3f}")
+        lines.append(f"{'cores used':<16} {self.cores_used:>10.2f}  (process CPU time / wall time "
+                     f"over the episode, {os.cpu_count()} CPUs)")
         other = self.stages_ms["full iteration"] - sum(
             self.stages_ms.get(k, 0.0) for k in ("env step", "features", "controller", "logging"))
         lines.append(f"{'rest of loop':<16} {other:>10.3f}  (full - env step - features - controller - logging)")
@@ -202,8 +208,11 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
     try:
         bare_before = bare_step_render(env, bare_repeats // 2)
         timer.start()
+        cpu0, wall0 = time.process_time(), time.perf_counter()
         result = run_episode(servo, ep.controller, seed=cfg.run.seed, recorder=recorder,
                              progress=lambda k, e, i: timer.end_iteration())
+        # Every thread of the process (loop, training, log writer, renderer) over the wall time.
+        cores_used = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
         bare_after = bare_step_render(env, bare_repeats // 2)
         twist = typical_twist(result.trajectory.arrays()["twist"])
         # At the start pose: an episode may end where the arm halts (a singularity, a limit).
@@ -225,6 +234,7 @@ def run_loop_benchmark(task: Path, overrides: list[str] = (), iterations: int = 
         bare_physics_ms=1e3 * float(np.median([bare_before[1], bare_after[1]])),
         bare_render_ms=bare_render_ms, plant_pair_ms=1e3 * plant[0], plant_step_ms=1e3 * plant[1],
         plant_ok_fraction=plant[2], plant_ratio=stages["full iteration"] / (1e3 * plant[0]),
+        cores_used=cores_used,
         ratio=stages["full iteration"] / bare, iterations=result.iterations, status=result.status,
         database_size=len(agent.database) if agent is not None else 0,
         settings={"task": str(task), "size": f"{cfg.scene.width}x{cfg.scene.height}",
