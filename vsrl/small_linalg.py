@@ -21,35 +21,33 @@ def _is_f64(*arrays: np.ndarray) -> bool:
     return all(type(a) is np.ndarray and a.dtype == np.float64 for a in arrays)
 
 
+def _lapack(gufunc, *args, signature: str, failure: str):
+    """``gufunc(*args)`` under np.linalg's error state: a LAPACK failure (which the gufunc
+    signals as an invalid value) raises ``LinAlgError(failure)``."""
+    try:
+        with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
+            return gufunc(*args, signature=signature)
+    except FloatingPointError:
+        raise LinAlgError(failure) from None
+
+
 def thin_svd(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``np.linalg.svd(a, full_matrices=False)`` of a real (m, n) matrix: u (m, k), s (k,)
     descending, vt (k, n), k = min(m, n)."""
     if not (_is_f64(a) and a.ndim == 2):
         return tuple(np.linalg.svd(a, full_matrices=False))
-    try:
-        with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
-            return _umath_linalg.svd_s(a, signature="d->ddd")
-    except FloatingPointError:
-        raise LinAlgError("SVD did not converge") from None
+    return _lapack(_umath_linalg.svd_s, a, signature="d->ddd", failure="SVD did not converge")
 
 
 def singular_values(a: np.ndarray) -> np.ndarray:
     """``np.linalg.svd(a, compute_uv=False)`` of a real (m, n) matrix: (k,) descending."""
     if not (_is_f64(a) and a.ndim == 2):
         return np.linalg.svd(a, compute_uv=False)
-    try:
-        with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
-            return _umath_linalg.svd(a, signature="d->d")
-    except FloatingPointError:
-        raise LinAlgError("SVD did not converge") from None
+    return _lapack(_umath_linalg.svd, a, signature="d->d", failure="SVD did not converge")
 
 
 def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.linalg.solve(a, b)`` for a real square (n, n) matrix and a vector b (n,)."""
     if not (_is_f64(a, b) and a.ndim == 2 and b.ndim == 1 and a.shape[0] == a.shape[1] == b.shape[0]):
         return np.linalg.solve(a, b)
-    try:
-        with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
-            return _umath_linalg.solve1(a, b, signature="dd->d")
-    except FloatingPointError:
-        raise LinAlgError("Singular matrix") from None
+    return _lapack(_umath_linalg.solve1, a, b, signature="dd->d", failure="Singular matrix")

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import fill_database, load_task, machine, prepare_process
 from vsrl.sim.status import Status
 
+from .common import fill_database, load_task, machine, prepare_process
 from .timing import StageTimer, time_calls
 
 STAGE_ORDER = ("render", "physics", "twist tracking", "twist mapping", "blob detection", "tracking", "depth",
@@ -90,27 +90,35 @@ class LoopReport:
         return "\n".join(lines)
 
 
+def _unwrapped(obj, name: str):
+    """``obj.name`` without the StageTimer proxy the benchmark may have put on it."""
+    method = getattr(obj, name)
+    return getattr(method, "__wrapped__", method)
+
+
+def _median_pair_and_step(step, render, repeats: int) -> tuple[float, float]:
+    """Medians [s] of ``step(); render()`` pairs and of ``step()`` alone."""
+    def both():
+        step()
+        render()
+
+    return float(np.median(time_calls(both, repeats))), float(np.median(time_calls(step, repeats)))
+
+
 def bare_step_render(env, repeats: int) -> tuple[float, float, float]:
     """Median [s] of one control step of MuJoCo alone (n_sub_steps with the joint velocities
     held: the twist tracking between sub-steps suspended) plus one render, and of each alone,
     using the unwrapped methods of the same physics and camera."""
-    physics, camera = env.physics, env.task.camera
-    step = getattr(physics.step, "__wrapped__", physics.step)
-    render = getattr(camera.render, "__wrapped__", camera.render)
+    physics = env.physics
+    step, render = _unwrapped(physics, "step"), _unwrapped(env.task.camera, "render")
     n_sub = env._n_sub_steps  # dm_control keeps it private; it is what env.step uses
-
-    def both():
-        step(n_sub)
-        render()
-
     hook, physics.substep_hook = physics.substep_hook, None
     try:
-        pair = time_calls(both, repeats)
-        phys = time_calls(lambda: step(n_sub), repeats)
-        rend = time_calls(render, repeats)
+        pair, phys = _median_pair_and_step(lambda: step(n_sub), render, repeats)
+        rend = float(np.median(time_calls(render, repeats)))
     finally:
         physics.substep_hook = hook
-    return float(np.median(pair)), float(np.median(phys)), float(np.median(rend))
+    return pair, phys, rend
 
 
 def plant_step_render(env, twist: np.ndarray, repeats: int) -> tuple[float, float, float]:
@@ -120,25 +128,18 @@ def plant_step_render(env, twist: np.ndarray, repeats: int) -> tuple[float, floa
     alternates so that the arm stays where it is over the repeats. Returns (median [s] of
     step + render pairs, median [s] of the step alone, the fraction of steps mapped without a
     halt: a halted plant skips the re-maps)."""
-    physics, plant, camera = env.physics, env.task.plant, env.task.camera
-    step = getattr(physics.step, "__wrapped__", physics.step)
-    apply = getattr(plant.apply_twist, "__wrapped__", plant.apply_twist)
-    render = getattr(camera.render, "__wrapped__", camera.render)
+    physics = env.physics
+    step, apply = _unwrapped(physics, "step"), _unwrapped(env.task.plant, "apply_twist")
     n_sub, dt = env._n_sub_steps, env.task.config.control_dt
     signs, ok = [1.0], []
 
-    def one():
+    def plant_step():
         signs[0] = -signs[0]
         ok.append(apply(physics, signs[0] * twist, dt) == Status.OK)
         step(n_sub)
 
-    def both():
-        one()
-        render()
-
-    pair = time_calls(both, repeats)
-    alone = time_calls(one, repeats)
-    return float(np.median(pair)), float(np.median(alone)), float(np.mean(ok))
+    pair, alone = _median_pair_and_step(plant_step, _unwrapped(env.task.camera, "render"), repeats)
+    return pair, alone, float(np.mean(ok))
 
 
 def typical_twist(twists: np.ndarray) -> np.ndarray | None:

@@ -237,11 +237,10 @@ def run_render_parts(scene: str = "scene_arm_points.xml", starts=("table1", "tab
         for part, phys in physics.items():
             variants.append(((start, part), phys, WristCamera(phys, w, h, grey), state))
     samples, images = _time_interleaved(variants, rounds, frames)
-    empty = {}
-    for (start, part), image in images.items():
-        flat = image.reshape(-1, 1 if grey else 3)
-        clear = images[(start, "nothing drawn")].reshape(-1, 1 if grey else 3)[0]
-        empty[(start, part)] = int(np.all(flat == clear, axis=1).sum())
+    channels = 1 if grey else 3
+    clear = {start: images[(start, "nothing drawn")].reshape(-1, channels)[0] for start in starts}
+    empty = {(start, part): int(np.all(image.reshape(-1, channels) == clear[start], axis=1).sum())
+             for (start, part), image in images.items()}
     for _, _, camera, _ in variants:
         camera.close()
     return [PartTiming(scene, start, size, part, 1e3 * float(np.median(samples[(start, part)])),

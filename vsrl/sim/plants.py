@@ -182,7 +182,7 @@ class FreeCameraPlant:
     def apply_twist(self, physics, twist: np.ndarray, dt: float) -> Status:
         twist = np.asarray(twist, dtype=float)
         if twist.shape != (6,) or not all(map(math.isfinite, twist.tolist())):
-            self.last_command = JointCommand(np.zeros(0), Status.INVALID_COMMAND, 0.0, 1.0)
+            self.last_command = JointCommand(_NO_JOINTS, Status.INVALID_COMMAND, 0.0, 1.0)
             return Status.INVALID_COMMAND
         self._wMc = self._wMc * pin.exp6(twist * dt)
         self._write(physics)
