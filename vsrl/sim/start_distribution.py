@@ -1,0 +1,155 @@
+"""Start distributions: where an episode's camera begins, drawn around a nominal pose.
+
+Two shapes, both drawn from a generator the caller owns (the environment's own seed stream):
+
+* :class:`StartBox`: a uniform box around the task's start pose: position offsets in
+  ``[-position_m, +position_m]`` (per axis, metres, frame o) and roll/pitch/yaw offsets in
+  ``[-rpy_deg, +rpy_deg]`` (degrees, added to the start's roll/pitch/yaw).
+* :class:`StartShell`: a CNS-style shell around the target (after Yu et al.'s CNS benchmark,
+  hhcaz/CNS: cameras on a sphere cap around the target, looking at it, turned about the
+  optical axis and slightly tilted). The camera sits at ``distance_m`` from the target's
+  centre, ``elevation_deg`` away from the desired optical axis (0 = straight in front of the
+  target, as the desired pose is), at an azimuth uniform in ``azimuth_deg``; it looks at the
+  centre, is turned about its optical axis by ``roll_deg``, then tilted about its own x and y
+  axes by up to ``tilt_deg``.
+
+A drawn start can be impossible (a target point behind the camera, or outside the image). The
+rule, :func:`draw_valid`: draw again, up to ``max_attempts`` draws, keeping the first start
+whose every target point lies in front of the camera and inside the image shrunk by
+``margin_px``; if none does, ``StartError``. Poses are 4x4 ``oMc`` arrays (the optical frame in
+the paper's world frame o), as everywhere in vsrl.sim.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Union
+
+import numpy as np
+
+from vsrl.sim import poses
+from vsrl.util import checks as _checks
+
+
+class StartError(RuntimeError):
+    """No valid start in ``max_attempts`` draws."""
+
+
+def _nonneg3(name: str, value) -> None:
+    if len(value) != 3 or not all(isinstance(x, (int, float)) and math.isfinite(x) and x >= 0
+                                  for x in value):
+        raise _checks.SettingError(f"{name} must be three finite numbers >= 0, got {value!r}")
+
+
+def _range(name: str, value, lo: float, hi: float) -> None:
+    if (len(value) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in value)
+            or not lo <= value[0] <= value[1] <= hi):
+        raise _checks.SettingError(f"{name} must be [low, high] with {lo} <= low <= high <= {hi}, "
+                                   f"got {value!r}")
+
+
+@dataclass(frozen=True)
+class StartBox:
+    """Uniform box around the start pose (half-widths; zeros = the start pose itself)."""
+
+    position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        _nonneg3("position_m", self.position_m)
+        _nonneg3("rpy_deg", self.rpy_deg)
+
+    def draw(self, rng: np.random.Generator, start_oMc: np.ndarray, **_) -> np.ndarray:
+        """oMc (4, 4): the start moved by one uniform draw (3 position then 3 angle numbers)."""
+        xyz, rpy = poses.xyz_rpy_from_pose(start_oMc)
+        dp = rng.uniform(-1.0, 1.0, 3) * np.asarray(self.position_m, float)
+        dr = rng.uniform(-1.0, 1.0, 3) * np.asarray(self.rpy_deg, float)
+        return poses.pose_from_xyz_rpy(xyz + dp, rpy + dr)
+
+
+@dataclass(frozen=True)
+class StartShell:
+    """CNS-style shell around the target (module docstring); ranges are [low, high]."""
+
+    distance_m: tuple[float, float] = (0.4, 0.8)
+    elevation_deg: tuple[float, float] = (0.0, 30.0)
+    azimuth_deg: tuple[float, float] = (-180.0, 180.0)
+    roll_deg: tuple[float, float] = (-45.0, 45.0)
+    tilt_deg: float = 5.0
+
+    def __post_init__(self):
+        _range("distance_m", self.distance_m, 1e-3, 100.0)
+        _range("elevation_deg", self.elevation_deg, 0.0, 89.0)
+        _range("azimuth_deg", self.azimuth_deg, -360.0, 360.0)
+        _range("roll_deg", self.roll_deg, -180.0, 180.0)
+        if not (isinstance(self.tilt_deg, (int, float)) and 0.0 <= self.tilt_deg <= 45.0):
+            raise _checks.SettingError(f"tilt_deg must be in [0, 45], got {self.tilt_deg!r}")
+
+    def draw(self, rng: np.random.Generator, desired_oMc: np.ndarray,
+             target_center_o: np.ndarray, **_) -> np.ndarray:
+        """oMc (4, 4) of one draw: distance, elevation, azimuth, roll, tilt x, tilt y (in that
+        order from ``rng``), around ``target_center_o`` (3,) [m] seen from ``desired_oMc``'s side."""
+        d = rng.uniform(*self.distance_m)
+        elev = math.radians(rng.uniform(*self.elevation_deg))
+        azim = math.radians(rng.uniform(*self.azimuth_deg))
+        roll = math.radians(rng.uniform(*self.roll_deg))
+        tilt = np.radians(rng.uniform(-self.tilt_deg, self.tilt_deg, 2))
+        R_d = desired_oMc[:3, :3]
+        # In the desired camera's axes: the direction from the target to the camera is -z,
+        # swung by the elevation towards the azimuth's direction in the image plane.
+        toward_camera_d = np.array([math.sin(elev) * math.cos(azim), math.sin(elev) * math.sin(azim),
+                                    -math.cos(elev)])
+        center = np.asarray(target_center_o, float)
+        position = center + d * (R_d @ toward_camera_d)
+        z = (center - position) / d  # optical axis onto the centre
+        # Keep the desired camera's x axis as the reference "right" (projected off z).
+        x_ref = R_d[:, 0] - (R_d[:, 0] @ z) * z
+        if np.linalg.norm(x_ref) < 1e-9:  # unreachable for elevation <= 89 deg; kept for safety
+            x_ref = R_d[:, 1] - (R_d[:, 1] @ z) * z
+        x = x_ref / np.linalg.norm(x_ref)
+        R_look = np.column_stack([x, np.cross(z, x), z])
+        R = R_look @ _rot_z(roll) @ _rot_x(tilt[0]) @ _rot_y(tilt[1])
+        return poses.make_pose(R, position)
+
+
+StartDistribution = Union[StartBox, StartShell]
+
+
+def _rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def sees_every_point(oMc: np.ndarray, points_o: np.ndarray, intrinsics, margin_px: float) -> bool:
+    """Every target point (N, 3) in frame o lies in front of the camera at oMc and inside the
+    image shrunk by ``margin_px`` (``Intrinsics.in_front_and_inside``)."""
+    cMo = poses.inverse(oMc)
+    P_c = np.asarray(points_o, float) @ cMo[:3, :3].T + cMo[:3, 3]
+    return bool(np.all(intrinsics.in_front_and_inside(P_c, margin_px)))
+
+
+def draw_valid(distribution: StartDistribution, rng: np.random.Generator, *, start_oMc: np.ndarray,
+               desired_oMc: np.ndarray, points_o: np.ndarray, intrinsics, margin_px: float = 0.0,
+               max_attempts: int = 100,
+               accept: Callable[[np.ndarray], bool] | None = None) -> tuple[np.ndarray, int]:
+    """(oMc, attempts): the first draw that sees every target point (and that ``accept``, e.g.
+    an arm's reachability, takes); StartError after ``max_attempts`` draws."""
+    center = np.asarray(points_o, float).mean(axis=0)
+    for attempt in range(1, max_attempts + 1):
+        oMc = distribution.draw(rng, start_oMc=start_oMc, desired_oMc=desired_oMc,
+                                target_center_o=center)
+        if sees_every_point(oMc, points_o, intrinsics, margin_px) and (accept is None or accept(oMc)):
+            return oMc, attempt
+    raise StartError(f"no start of {distribution!r} in {max_attempts} draws sees every target "
+                     f"point{' and is accepted' if accept else ''}")
