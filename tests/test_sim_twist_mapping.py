@@ -153,3 +153,134 @@ def test_properties_over_random_configurations(kin, q, twist, gain):
 def test_non_finite_never_reaches_the_actuators(twist):
     cmd = map_twist(np.array(twist), np.eye(6), np.zeros(6), LOWER, UPPER, CFG)
     assert cmd.status == Status.INVALID_COMMAND and np.all(cmd.qdot == 0)
+
+
+# -- the safe envelope (envelope = "scale", issue 24 point 2) ------------------------------------
+
+ENV = TwistMappingConfig(envelope="scale")
+#: The UR5 at its wrist singularity (wrist_2 = 0: wrist axes 1 and 3 align) and just off it.
+WRIST_SINGULAR = np.array([0.3, -1.2, 1.5, -1.9, 0.0, 0.4])
+
+
+def wrist_near_singularity(kin, offset):
+    q = WRIST_SINGULAR.copy()
+    q[4] = offset
+    return q
+
+
+def test_default_mode_is_halt_and_envelope_is_validated():
+    assert CFG.envelope == "halt"
+    with pytest.raises(ValueError, match="envelope"):
+        TwistMappingConfig(envelope="slow")
+    with pytest.raises(ValueError, match="limit_horizon_s"):
+        TwistMappingConfig(envelope="scale", limit_horizon_s=0.0)
+
+
+def test_envelope_changes_nothing_away_from_singularities_and_limits(kin):
+    """Far from both, the two modes give the same qdot, bit for bit."""
+    rng = np.random.default_rng(3)
+    lo, up = np.full(6, -10.0), np.full(6, 10.0)
+    for q in rng.uniform(-np.pi, np.pi, size=(30, 6)):
+        J = kin.jacobian(q)
+        twist = rng.uniform(-0.05, 0.05, 6)
+        a = map_twist(twist, J, q, lo, up, CFG)
+        if a.status != Status.OK or a.condition > CFG.cond_soft:
+            continue
+        b = map_twist(twist, J, q, lo, up, ENV, jacobian_at=kin.jacobian)
+        assert b.status == Status.OK and b.scale == a.scale
+        np.testing.assert_array_equal(a.qdot, b.qdot)
+
+
+def test_envelope_slows_only_motion_toward_the_singularity(kin):
+    q = wrist_near_singularity(kin, 0.07)  # condition ~90: between cond_soft and cond_hard
+    J = kin.jacobian(q)
+    cond = np.linalg.cond(J)
+    assert CFG.cond_soft < cond < CFG.cond_hard
+    # Joint motions that only turn the wrist_2 joint toward / away from 0, as camera twists.
+    toward, away = np.zeros(6), np.zeros(6)
+    toward[4], away[4] = -0.05, 0.05
+    for qdot, slowed in ((toward, True), (away, False)):
+        cmd = map_twist(J @ qdot, J, q, kin.lower, kin.upper, ENV, jacobian_at=kin.jacobian)
+        assert cmd.status == Status.OK and 0.0 <= cmd.scale <= 1.0
+        if slowed:
+            assert cmd.scale == pytest.approx(singularity_scale(cmd.condition, ENV))
+            assert cmd.scale < 1.0
+        else:
+            assert cmd.scale == 1.0
+            np.testing.assert_allclose(J @ cmd.qdot, J @ qdot, atol=1e-4)
+
+
+def test_envelope_never_halts_at_the_hard_threshold_and_lets_the_arm_leave(kin):
+    q = wrist_near_singularity(kin, 0.01)  # condition ~630
+    J = kin.jacobian(q)
+    assert np.linalg.cond(J) >= CFG.cond_hard
+    toward, away = np.zeros(6), np.zeros(6)
+    toward[4], away[4] = -0.05, 0.05
+    stuck = map_twist(J @ toward, J, q, kin.lower, kin.upper, ENV, jacobian_at=kin.jacobian)
+    assert stuck.status == Status.OK and stuck.scale == 0.0 and np.all(stuck.qdot == 0)
+    leave = map_twist(J @ away, J, q, kin.lower, kin.upper, ENV, jacobian_at=kin.jacobian)
+    assert leave.status == Status.OK and leave.scale == 1.0 and leave.qdot[4] > 0
+    assert map_twist(J @ toward, J, q, kin.lower, kin.upper, CFG).status == Status.SINGULARITY_HALT
+
+
+def test_envelope_scales_toward_a_joint_limit_and_frees_motion_away():
+    J = np.eye(6)
+    toward = np.zeros(6)
+    toward[2] = 0.1
+    # Far from the limit: nothing changes.
+    far = map_twist(toward, J, np.zeros(6), LOWER, UPPER, ENV)
+    assert far.scale == pytest.approx(1.0, abs=1e-5)
+    previous = 1.0
+    for room in (0.04, 0.02, 0.01, 0.0, -0.01):  # [rad] to the margin's edge
+        q = np.zeros(6)
+        q[2] = UPPER[2] - CFG.limit_margin_rad - room
+        cmd = map_twist(toward, J, q, LOWER, UPPER, ENV)
+        assert cmd.status == Status.OK and 0.0 <= cmd.scale <= previous
+        # One factor: the direction of the DLS solution is kept.
+        assert np.count_nonzero(cmd.qdot) <= 1 and cmd.qdot[2] >= 0
+        # Held for the horizon, the joint does not pass the margin's edge.
+        assert cmd.qdot[2] * ENV.limit_horizon_s <= max(room, 0.0) + 1e-12
+        previous = cmd.scale
+        away = map_twist(-toward, J, q, LOWER, UPPER, ENV)
+        assert away.status == Status.OK and away.scale == pytest.approx(1.0, abs=1e-5)
+        assert away.qdot[2] < 0
+    assert previous == 0.0  # at and inside the margin, motion toward the limit is zero
+
+
+@settings(max_examples=150, deadline=None)
+@given(q=st.lists(st.floats(-math.pi, math.pi), min_size=6, max_size=6),
+       twist=st.lists(finite, min_size=6, max_size=6),
+       gain=st.floats(1e-3, 1e3))
+def test_envelope_properties_over_random_configurations(kin, q, twist, gain):
+    """Never a halt; scale in [0, 1]; speed limit kept; no joint pushed further into its margin."""
+    q, twist = np.array(q), np.array(twist) * gain
+    J = kin.jacobian(q)
+    cmd = map_twist(twist, J, q, kin.lower, kin.upper, ENV, jacobian_at=kin.jacobian)
+    assert cmd.status == Status.OK
+    assert 0.0 <= cmd.scale <= 1.0
+    assert np.all(np.isfinite(cmd.qdot))
+    assert np.max(np.abs(cmd.qdot), initial=0.0) <= ENV.max_joint_speed * (1 + 1e-12)
+    margin = ENV.limit_margin_rad
+    inside_up = q >= kin.upper - margin
+    inside_lo = q <= kin.lower + margin
+    assert not np.any(cmd.qdot[inside_up] > 0) and not np.any(cmd.qdot[inside_lo] < 0)
+
+
+def test_random_twists_on_the_ur5_never_halt_in_the_envelope(kin):
+    """A random walk of twists through the UR5's joint space (Euler steps of the mapped qdot):
+    the halting mapping stops it, the envelope keeps every step OK and inside the limits."""
+    rng = np.random.default_rng(0)
+    dt = 0.2  # the re-map interval on the paper's clock (1 s / 20 sub-steps x 4)
+    halts = 0
+    for walk in range(4):
+        q = np.array([-0.06, -1.834, 1.415, -1.066, -1.481, -1.544])  # the Table 1 start's IK
+        for _ in range(60):
+            # IBVS's bounds, as the "twist" action scales [-1, 1]^6.
+            twist = rng.uniform(-1, 1, 6) * np.array([0.25] * 3 + [math.radians(30)] * 3)
+            J = kin.jacobian(q)
+            halts += map_twist(twist, J, q, kin.lower, kin.upper, CFG).status != Status.OK
+            cmd = map_twist(twist, J, q, kin.lower, kin.upper, ENV, jacobian_at=kin.jacobian)
+            assert cmd.status == Status.OK
+            q = q + dt * cmd.qdot
+            assert np.all(q >= kin.lower) and np.all(q <= kin.upper)
+    assert halts > 0  # the walk does meet what the halting mapping stops at

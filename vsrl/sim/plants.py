@@ -112,7 +112,7 @@ class ArmPlant:
         q = physics.data.qpos.copy()
         J = self.kinematics.jacobian(q)
         cmd = map_twist(twist, J, q, self.kinematics.lower, self.kinematics.upper, self.mapping,
-                        q_rest=self._q_rest)
+                        q_rest=self._q_rest, jacobian_at=self.kinematics.jacobian)
         physics.data.ctrl[:] = cmd.qdot
         self.last_command = cmd
         return cmd.status

@@ -29,7 +29,7 @@ from vsrl.sim import arms, assets, poses
 from vsrl.sim.plants import make_plant, site_pose
 from vsrl.sim.rendering import WristCamera
 from vsrl.sim.status import Status
-from vsrl.sim.twist_mapping import TwistMappingConfig
+from vsrl.sim.twist_mapping import ENVELOPES, TwistMappingConfig
 
 PAPER_WORLD_SITE = "paper_world"
 
@@ -59,6 +59,11 @@ class SceneSettings:
     # The arm's camera twist is re-mapped to joint velocities every this many sub-steps, as a
     # Cartesian velocity interface holds the twist (not the joint speeds) over the period.
     remap_substeps: int = 4
+    # The arm's safe envelope (vsrl.sim.twist_mapping): "halt" stops the arm (and the episode)
+    # at the hard singularity threshold and at a joint commanded into its limit margin;
+    # "scale" slows the motion toward a singularity or a joint limit instead (MoveIt Servo's
+    # rule) and never halts. The free camera has neither.
+    twist_envelope: str = "halt"
 
     def __post_init__(self):
         # A SettingError names the field: the task config reports it as scene.<name>.
@@ -74,6 +79,7 @@ class SceneSettings:
         if self.physics_substeps > 10000:
             raise _checks.SettingError("physics_substeps", self.physics_substeps, "must be <= 10000")
         _checks.integer("remap_substeps", self.remap_substeps, 1)
+        _checks.choice("twist_envelope", self.twist_envelope, ENVELOPES)
 
 
 @dataclass(frozen=True)
@@ -91,6 +97,10 @@ class SceneConfig(SceneSettings):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.mapping.envelope != self.twist_envelope:
+            # One source of truth: the scene's key sets the mapping's mode.
+            object.__setattr__(self, "mapping",
+                               dataclasses.replace(self.mapping, envelope=self.twist_envelope))
         for name in ("start_xyz_o", "start_rpy_deg"):
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(float(x)) for x in v):
