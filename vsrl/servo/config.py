@@ -23,7 +23,9 @@ The IBVS gain, for example: ``[ibvs] lam`` in a task file -> :func:`validate` (p
 -> ``vsrl.servo.builders.ibvs`` (``IBVS(cfg.ibvs, ...)``) -> ``vsrl.control.ibvs.IBVS.compute``
 (``config.gain(|e|)``, Eq 5).
 
-The settings only the servo uses (task, start, desired, run, and the servo's own keys of
+The settings only the servo uses (task, start (with its optional distribution, whose
+``[start.box]`` / ``[start.shell]`` tables validate into ``vsrl.sim.start_distribution``'s
+StartBox / StartShell), desired, run, and the servo's own keys of
 controller and rl) are declared here. Unknown keys, wrong
 types, NaN/infinity and out-of-range numbers raise ConfigError naming the file, the key path
 and the value. `controller.kind` must name an entry of vsrl.servo.registry. Angles are in
@@ -43,7 +45,7 @@ import typing
 from typing import Annotated, Any, ClassVar, Literal, Union
 
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from vsrl.control.actions import ActionSet
 from vsrl.control.agents import AgentConfig
@@ -57,6 +59,7 @@ from vsrl.servo import registry as controllers
 from vsrl.servo.errors import MISSING, ConfigError  # noqa: F401 - ConfigError is part of this module's API
 from vsrl.sim.lighting import LightingRandomization
 from vsrl.sim.occluder import OccluderConfig
+from vsrl.sim.start_distribution import StartBox, StartShell
 from vsrl.sim.task import SceneConfig, SceneSettings
 from vsrl.util.checks import SettingError
 from vsrl.vision.depth import DepthSettings
@@ -88,6 +91,57 @@ class PoseSection(Section):
 
     position: Vec3
     rpy_deg: Vec3
+
+
+class StartSection(PoseSection):
+    """The start pose (``position`` [m], ``rpy_deg`` [deg], frame o) and, optionally, a
+    distribution around it that ``ServoEnv.reset(seed)`` draws each episode's start from
+    (``vsrl.sim.start_distribution``; docs/starts.md):
+
+    * ``distribution``: "none" (the pose itself, every episode: the default), "box"
+      (``[start.box]``: ``StartBox``, uniform offsets around the pose) or "shell"
+      (``[start.shell]``: ``StartShell``, CNS-style around the target; the pose is then
+      only the start of runs with the distribution off);
+    * ``margin_px``: a drawn start must see every target point in front of the camera and
+      inside the image shrunk by this many pixels, else it is drawn again;
+    * ``min_visible``: how many target points a drawn start must see so (default: all of
+      them; Table 2's starts see only 1-4 on purpose);
+    * ``max_attempts``: draws per reset before giving up (an unreachable start of the arm
+      counts as one too).
+
+    The table of the chosen shape may be left out (its defaults: +-5 cm and +-5 deg for the
+    box); the other shape's table is an error. With distribution "none" both tables are
+    ignored and dropped from the resolved config, so ``--set start.distribution="none"``
+    switches a task's distribution off.
+    """
+
+    distribution: Literal["none", "box", "shell"] = "none"
+    margin_px: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
+    max_attempts: PositiveInt = 100
+    min_visible: PositiveInt | None = None  # None: every target point
+    box: StartBox | None = None
+    shell: StartShell | None = None
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> "StartSection":
+        kind = self.distribution
+        for other in ("box", "shell"):
+            if kind != "none" and other != kind and getattr(self, other) is not None:
+                raise SettingError(other, getattr(self, other),
+                                   f"is given but start.distribution is {kind!r} (remove the "
+                                   f"[start.{other}] table or choose distribution {other!r})")
+        # The model is frozen; these run once, while it is being built.
+        if kind == "none":
+            object.__setattr__(self, "box", None)
+            object.__setattr__(self, "shell", None)
+        elif getattr(self, kind) is None:
+            object.__setattr__(self, kind, StartBox() if kind == "box" else StartShell())
+        return self
+
+    @property
+    def shape(self) -> StartBox | StartShell | None:
+        """The distribution's dataclass, or None for distribution "none"."""
+        return None if self.distribution == "none" else getattr(self, self.distribution)
 
 
 class RLSection(Section):
@@ -165,7 +219,7 @@ _START = SceneConfig()
 class TaskConfig(Section):
     task: TaskSection = TaskSection()
     scene: SceneSettings = SceneSettings()
-    start: PoseSection = PoseSection(position=_START.start_xyz_o, rpy_deg=_START.start_rpy_deg)
+    start: StartSection = StartSection(position=_START.start_xyz_o, rpy_deg=_START.start_rpy_deg)
     desired: PoseSection = PoseSection(position=(0.8, -0.6, 0.0), rpy_deg=(0.0, 0.0, 0.0))
     camera: CameraFileSettings = CameraFileSettings()
     lighting: LightingRandomization = LightingRandomization()
@@ -445,7 +499,23 @@ def apply_overrides(raw: dict, overrides: list[str]) -> dict:
 
 
 def _expected_length(loc: tuple) -> int:
-    return len(_lookup(DEFAULTS, loc) or ())
+    known = _lookup(DEFAULTS, loc)
+    if known is not None:
+        return len(known)
+    # A table the defaults leave out (start.box, start.shell): the length of its tuple type.
+    cls: Any = TaskConfig
+    for key in loc:
+        keys = _keys(cls) if _is_settings(cls) else {}
+        if key not in keys:
+            return 0
+        name, f = keys[key]
+        types_ = _field_types(cls)
+        if f is None and name != key:  # a FLAT part's key
+            cls, name = types_[name], _keys(types_[name])[key][0]
+            types_ = _field_types(cls)
+        cls = types_[name]
+    args = typing.get_args(cls)
+    return len(args) if typing.get_origin(cls) is tuple and Ellipsis not in args else 0
 
 
 def _merge(base: dict, over: dict) -> dict:

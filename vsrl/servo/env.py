@@ -12,7 +12,9 @@
 * termination, decided here alone (:class:`ServoStep`'s ``status``).
 
 ``reset(seed=...)`` seeds the environment's randomness (the pixel noise and the dm_control
-task's generator) from child 0 of ``SeedSequence(seed)``; controllers draw from child 1.
+task's generator) from child 0 of ``SeedSequence(seed)``; controllers draw from child 1. With a
+start distribution (``[start] distribution``, docs/starts.md) each reset draws the episode's
+start from child 4 (:attr:`ServoEnv.start_pose`).
 ``step(twist)`` applies a camera twist (optical frame, m/s and rad/s) for one control period.
 """
 
@@ -33,6 +35,8 @@ from vsrl.control.reward import reward as eq18_reward
 from vsrl.sim import poses
 from vsrl.sim.lighting import Lighting, LightingState
 from vsrl.sim.occluder import Occluder
+from vsrl.sim.plants import PlantError
+from vsrl.sim.start_distribution import StartError, draw_valid
 from vsrl.sim.status import Status
 from vsrl.sim.task import SceneConfig, make_environment
 from vsrl.vision import DepthEstimator, ExactFeatures, PixelNoise, PointTracker, transform_points
@@ -217,13 +221,23 @@ class ServoEnv:
             self.features.occluded = self._occluded
         self._light = cfg.lighting
         self._light_rng = self._stream(cfg.run.seed, 3)
+        # The start distribution ([start] distribution): its own stream, so turning it on
+        # shifts no other; the nominal start and the desired pose it is drawn around.
+        self._start_rng = self._stream(cfg.run.seed, 4)
+        self._nominal_start = poses.pose_from_xyz_rpy(cfg.start.position, cfg.start.rpy_deg)
+        self._desired_pose = poses.pose_from_xyz_rpy(cfg.desired.position, cfg.desired.rpy_deg)
+        #: oMc (4, 4) of the current episode's start as requested of the plant (the arm's IK
+        #: reaches it to its tolerance): the configured start, or the one drawn at the reset.
+        self.start_pose = self._nominal_start.copy()
+        #: Draws the current episode's start took (1 without a distribution; see reset).
+        self.start_attempts = 1
 
     # -- construction ----------------------------------------------------------------------
     @staticmethod
     def _stream(seed: int, child: int) -> np.random.Generator:
         """Child ``child`` of the run's seed sequence: 0 the pixel noise, 1 the controller
-        (``controllers.ControllerContext``), 2 the dropped frames, 3 the lighting; each feature
-        has its own, so turning one on shifts no other stream."""
+        (``controllers.ControllerContext``), 2 the dropped frames, 3 the lighting, 4 the start
+        distribution; each feature has its own, so turning one on shifts no other stream."""
         return np.random.default_rng(np.random.SeedSequence(seed).spawn(child + 1)[child])
 
     def _measure_goal(self) -> None:
@@ -321,13 +335,25 @@ class ServoEnv:
                     desired_uv=self.uv_desired, target_points_w=self.target_points_w())
 
     # -- the episode -----------------------------------------------------------------------
+    @property
+    def start_xyz_rpy(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current episode's start (:attr:`start_pose`) as position (3,) [m] and
+        roll/pitch/yaw (3,) [deg] in frame o."""
+        return poses.xyz_rpy_from_pose(self.start_pose)
+
     def reset(self, seed: int | None = None) -> ServoStep:
-        """Start an episode at the configured start pose; ``seed`` re-seeds the pixel noise
-        and the task's generator (None keeps their streams going)."""
+        """Start an episode at the configured start pose, or at one drawn from the start
+        distribution; ``seed`` re-seeds the pixel noise, the task's generator and the start
+        draw (None keeps their streams going: the next start of the same stream).
+
+        Raises PlantError for a configured start the arm cannot reach, and ConfigError
+        (key start.max_attempts) when no drawn start is valid in ``start.max_attempts``
+        draws (:meth:`_reset_drawn`)."""
         if seed is not None:
             self.features.noise.rng = self._stream(seed, 0)
             self._drop_rng = self._stream(seed, 2)
             self._light_rng = self._stream(seed, 3)
+            self._start_rng = self._stream(seed, 4)
             self.task._random = np.random.RandomState(seed)  # dm_control keeps it private
         if self.config.lighting.randomize:
             self.lighting.apply(self._light.draw(self._light_rng))
@@ -335,11 +361,59 @@ class ServoEnv:
             self.lighting.apply(LightingState())  # a step of the last episode is undone
         if self.occluder is not None:
             self.occluder.active = False  # the reset parks it (mocap back to the model's pose)
-        ts = self._env.reset()
+        if self.config.start.distribution == "none":
+            ts = self._env.reset()
+            # The task's start (the configured one, unless a caller moved it).
+            self.start_pose = poses.pose_from_xyz_rpy(self.task.config.start_xyz_o,
+                                                      self.task.config.start_rpy_deg)
+        else:
+            ts = self._reset_drawn()
         self.features.seed(ts.observation["camera_pose"])
         self._lost_for = self._stale_for = 0
         self._last = self._observe(ts.observation, iteration=1, plant_status=Status.OK, previous=None)
         return self._last
+
+    def _reset_drawn(self):
+        """Reset the scene at a start drawn from the start distribution (``[start]``): draws
+        from the start stream until one sees every target point in front of the camera and
+        inside the image shrunk by ``margin_px`` (``draw_valid``) and the plant reaches it
+        (an arm's IK may not: PlantError, drawn again); each draw counts against
+        ``max_attempts``. The dm_control TimeStep of the accepted start."""
+        start = self.config.start
+        reached: list = []
+        unreachable = 0
+
+        def reset_at(oMc: np.ndarray) -> bool:
+            nonlocal unreachable
+            self.task.set_start_pose(*poses.xyz_rpy_from_pose(oMc))
+            try:
+                reached.append(self._env.reset())
+            except PlantError:
+                unreachable += 1
+                return False
+            return True
+
+        try:
+            oMc, attempts = draw_valid(start.shape, self._start_rng, start_oMc=self._nominal_start,
+                                       desired_oMc=self._desired_pose, points_o=self.features.points_o,
+                                       intrinsics=self.intrinsics, margin_px=start.margin_px,
+                                       max_attempts=start.max_attempts,
+                                       min_visible=start.min_visible, accept=reset_at)
+        except StartError:
+            raise ConfigError(
+                f"no start drawn from the {start.distribution!r} distribution in "
+                f"{start.max_attempts} draws sees "
+                f"{'every target point' if start.min_visible is None else f'{start.min_visible} target points'}"
+                f" inside the image shrunk by "
+                f"start.margin_px = {start.margin_px:g} px and is reachable ({unreachable} "
+                f"seeing every point were out of the plant's reach); widen the image margin, "
+                f"narrow the distribution or raise start.max_attempts", self.source,
+                "start.max_attempts", start.max_attempts) from None
+        finally:
+            # The task's own start stays the configured one (e.g. for _measure_goal's restore).
+            self.task.set_start_pose(start.position, start.rpy_deg)
+        self.start_pose, self.start_attempts = oMc, attempts
+        return reached[-1]
 
     def command(self, twist: np.ndarray) -> np.ndarray:
         """The twist (6,) the environment applies for ``twist`` in the current observation:

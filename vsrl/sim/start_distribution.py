@@ -15,8 +15,10 @@ Two shapes, both drawn from a generator the caller owns (the environment's own s
 
 A drawn start can be impossible (a target point behind the camera, or outside the image). The
 rule, :func:`draw_valid`: draw again, up to ``max_attempts`` draws, keeping the first start
-whose every target point lies in front of the camera and inside the image shrunk by
-``margin_px``; if none does, ``StartError``. Poses are 4x4 ``oMc`` arrays (the optical frame in
+whose every target point (or at least ``min_visible`` of them, for start sets such as Table 2's
+where some points begin out of view on purpose) lies in front of the camera and inside the
+image shrunk by ``margin_px``, and that the caller's ``accept`` takes (the arm: its IK reaches
+it); if none does, ``StartError``. Poses are 4x4 ``oMc`` arrays (the optical frame in
 the paper's world frame o), as everywhere in vsrl.sim.
 """
 
@@ -39,22 +41,23 @@ class StartError(RuntimeError):
 def _nonneg3(name: str, value) -> None:
     if len(value) != 3 or not all(isinstance(x, (int, float)) and math.isfinite(x) and x >= 0
                                   for x in value):
-        raise _checks.SettingError(f"{name} must be three finite numbers >= 0, got {value!r}")
+        raise _checks.SettingError(name, value, "must be three finite numbers >= 0")
 
 
 def _range(name: str, value, lo: float, hi: float) -> None:
     if (len(value) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in value)
             or not lo <= value[0] <= value[1] <= hi):
-        raise _checks.SettingError(f"{name} must be [low, high] with {lo} <= low <= high <= {hi}, "
-                                   f"got {value!r}")
+        raise _checks.SettingError(name, value, f"must be [low, high] with {lo:g} <= low <= high <= {hi:g}")
 
 
 @dataclass(frozen=True)
 class StartBox:
-    """Uniform box around the start pose (half-widths; zeros = the start pose itself)."""
+    """Uniform box around the start pose: half-widths per axis, position [m] in frame o and
+    roll/pitch/yaw [deg] (zeros = the start pose itself). The defaults are the controller
+    bench's "near" starts: +-5 cm and +-5 deg."""
 
-    position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position_m: tuple[float, float, float] = (0.05, 0.05, 0.05)
+    rpy_deg: tuple[float, float, float] = (5.0, 5.0, 5.0)
 
     def __post_init__(self):
         _nonneg3("position_m", self.position_m)
@@ -84,7 +87,7 @@ class StartShell:
         _range("azimuth_deg", self.azimuth_deg, -360.0, 360.0)
         _range("roll_deg", self.roll_deg, -180.0, 180.0)
         if not (isinstance(self.tilt_deg, (int, float)) and 0.0 <= self.tilt_deg <= 45.0):
-            raise _checks.SettingError(f"tilt_deg must be in [0, 45], got {self.tilt_deg!r}")
+            raise _checks.SettingError("tilt_deg", self.tilt_deg, "must be in [0, 45]")
 
     def draw(self, rng: np.random.Generator, desired_oMc: np.ndarray,
              target_center_o: np.ndarray, **_) -> np.ndarray:
@@ -131,25 +134,38 @@ def _rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def sees_every_point(oMc: np.ndarray, points_o: np.ndarray, intrinsics, margin_px: float) -> bool:
-    """Every target point (N, 3) in frame o lies in front of the camera at oMc and inside the
-    image shrunk by ``margin_px`` (``Intrinsics.in_front_and_inside``)."""
+def points_in_view(oMc: np.ndarray, points_o: np.ndarray, intrinsics, margin_px: float) -> int:
+    """How many of the target points (N, 3) in frame o lie in front of the camera at oMc and
+    inside the image shrunk by ``margin_px`` (``Intrinsics.in_front_and_inside``)."""
     cMo = poses.inverse(oMc)
     P_c = np.asarray(points_o, float) @ cMo[:3, :3].T + cMo[:3, 3]
-    return bool(np.all(intrinsics.in_front_and_inside(P_c, margin_px)))
+    return int(np.count_nonzero(intrinsics.in_front_and_inside(P_c, margin_px)))
+
+
+def sees_every_point(oMc: np.ndarray, points_o: np.ndarray, intrinsics, margin_px: float) -> bool:
+    """Every target point (N, 3) in frame o lies in front of the camera at oMc and inside the
+    image shrunk by ``margin_px``."""
+    return points_in_view(oMc, points_o, intrinsics, margin_px) == len(points_o)
 
 
 def draw_valid(distribution: StartDistribution, rng: np.random.Generator, *, start_oMc: np.ndarray,
                desired_oMc: np.ndarray, points_o: np.ndarray, intrinsics, margin_px: float = 0.0,
-               max_attempts: int = 100,
+               max_attempts: int = 100, min_visible: int | None = None,
                accept: Callable[[np.ndarray], bool] | None = None) -> tuple[np.ndarray, int]:
-    """(oMc, attempts): the first draw that sees every target point (and that ``accept``, e.g.
-    an arm's reachability, takes); StartError after ``max_attempts`` draws."""
-    center = np.asarray(points_o, float).mean(axis=0)
+    """(oMc (4, 4), attempts): the first draw that sees every target point of ``points_o``
+    (N, 3) [m, frame o] (at least ``min_visible`` of them, when given) in front of the camera
+    and inside the image shrunk by ``margin_px`` [px], and that ``accept`` (e.g. an arm's
+    reachability) takes; StartError after ``max_attempts`` draws. ``attempts`` counts every
+    draw, the refused ones included; ``accept`` is only asked about draws that see enough."""
+    points_o = np.asarray(points_o, float)
+    need = len(points_o) if min_visible is None else min(int(min_visible), len(points_o))
+    center = points_o.mean(axis=0)
     for attempt in range(1, max_attempts + 1):
         oMc = distribution.draw(rng, start_oMc=start_oMc, desired_oMc=desired_oMc,
                                 target_center_o=center)
-        if sees_every_point(oMc, points_o, intrinsics, margin_px) and (accept is None or accept(oMc)):
+        if (points_in_view(oMc, points_o, intrinsics, margin_px) >= need
+                and (accept is None or accept(oMc))):
             return oMc, attempt
-    raise StartError(f"no start of {distribution!r} in {max_attempts} draws sees every target "
-                     f"point{' and is accepted' if accept else ''}")
+    what = "every target point" if need == len(points_o) else f"{need} of the target points"
+    raise StartError(f"no start of {distribution!r} in {max_attempts} draws sees {what}"
+                     f"{' and is accepted' if accept else ''}")
