@@ -1,7 +1,10 @@
 """Image-based visual servoing on point features (paper Eqs 1-5).
 
 Control law (Eq 5): ``v_c = -lambda L_e^+ e`` with ``e = s - s*`` in pixels and
-``L_e`` the estimated pixel interaction matrix (``vsrl.vision.interaction``).
+``L_e`` the estimated pixel interaction matrix (``vsrl.vision.interaction``). An adaptive
+``lambda`` (:class:`AdaptiveGain`, ViSP's ``vpAdaptiveGain``) is evaluated on the pixel error
+norm or, with ``norm = "visp"``, on ``||L_e^+ e||_inf`` as ViSP's ``vpServo`` does;
+:func:`adaptive_gain_law` and :func:`gain_argument` are the law for batched callers too.
 
 ``lambda`` is a gain *per control iteration* (Table 1: 0.008): one iteration moves
 the camera by ``-lambda L^+ e``, so the twist sent for ``dt`` seconds is
@@ -25,21 +28,75 @@ from vsrl.util.small_linalg import pinv_from_svd, thin_svd
 from .observation import ControlInfo, ControlOutput, IBVSInfo, ServoObservation
 
 
+#: What the adaptive gain is evaluated on (``ibvs.adaptive.norm``): "pixels", the Euclidean norm
+#: of the pixel error |e| [px] (vsrl's original reading); "visp", the infinity norm of the
+#: unit-gain velocity ||L^+ e||_inf, as ViSP's ``vpServo::computeControlLaw`` does.
+GAIN_NORMS = ("pixels", "visp")
+
+
+def adaptive_gain_law(x, lam_0: float, lam_inf: float, slope: float):
+    """ViSP's ``vpAdaptiveGain`` law, on a float or elementwise on an array ``x`` >= 0.
+
+    ``lambda(x) = (lam_0 - lam_inf) exp(-slope x / (lam_0 - lam_inf)) + lam_inf``: ``lam_0`` at
+    ``x = 0``, ``lam_inf`` as ``x -> inf``, slope ``-slope`` at 0 (ViSP's ``lambda'_0``, here
+    with its sign dropped). ``x`` is whatever :data:`GAIN_NORMS` says; batched callers
+    (``vsrl.control.batch_ibvs``) pass an (N,) array and get (N,) gains.
+    """
+    span = lam_0 - lam_inf
+    if isinstance(x, np.ndarray):
+        return span * np.exp(-slope * x / span) + lam_inf
+    # math.exp on a Python float: the scalar loop's value, bit for bit as before the array form.
+    return span * math.exp(-slope * x / span) + lam_inf
+
+
+def gain_argument(norm: str, error, velocity):
+    """The ``x`` of :func:`adaptive_gain_law` for ``norm`` (one of :data:`GAIN_NORMS`).
+
+    Args:
+        error: the pixel error ``e = s - s*`` [px], shape (..., 2n) (the used points' rows).
+        velocity: the unit-gain velocity ``L^+ e``, shape (..., n_dof) ([m, rad] per unit of
+            gain; the twist is ``-(lambda / dt)`` times it), only read for "visp".
+    Returns:
+        A float for 1-D inputs, else an array over the leading axes.
+    """
+    if norm == "pixels":
+        e = np.asarray(error)
+        if e.ndim == 1:
+            return math.sqrt(e.dot(e))
+        return np.sqrt(np.einsum("...i,...i->...", e, e))
+    if norm == "visp":
+        v = np.abs(np.asarray(velocity))
+        return float(v.max()) if v.ndim == 1 else v.max(axis=-1)
+    raise ValueError(f"norm must be one of {GAIN_NORMS}, got {norm!r}")
+
+
 @dataclass(frozen=True)
 class AdaptiveGain:
     """ViSP-style gain that grows as the error shrinks (per iteration, dimensionless).
 
-    ``lambda(|e|) = (lam_0 - lam_inf) exp(-slope |e| / (lam_0 - lam_inf)) + lam_inf``
+    ``lambda(x) = (lam_0 - lam_inf) exp(-slope x / (lam_0 - lam_inf)) + lam_inf``
+    (:func:`adaptive_gain_law`, ViSP's ``vpAdaptiveGain(lambda_0, lambda_inf, lambda'_0)``).
+
+    ViSP's gains are per second and its twist is ``-lambda L^+ e``; here they are per
+    iteration (``lambda_visp * dt``): ``vpAdaptiveGain(4, 0.4, 30)`` at ViSP's 0.04 s period is
+    ``(0.16, 0.016, 1.2)`` with ``norm = "visp"``.
 
     Attributes:
         lam_0: gain at zero error, > lam_inf.
         lam_inf: gain for a very large error, > 0.
-        slope: d lambda / d|e| at zero error, per pixel, > 0.
+        slope: d lambda / dx at x = 0 (with the sign dropped), per unit of x, > 0: per pixel
+            for "pixels", per metre (or radian) of unit-gain motion for "visp".
+        norm: what ``x`` is, one of :data:`GAIN_NORMS` (default "pixels": ``x = |e|`` [px],
+            vsrl's original reading). "visp": ``x = ||L^+ e||_inf``, the infinity norm of the
+            twist at unit gain, as ``vpServo::computeControlLaw`` evaluates ``lambda(e1)`` on
+            ``e1 = J^+ e`` (``vpAdaptiveGain::operator()(const vpColVector&)``). That norm does
+            not depend on the image units: with fu = fv, ``L_px^+ e_px = L_xy^+ e_xy``.
     """
 
     lam_0: float
     lam_inf: float
     slope: float
+    norm: str = "pixels"
 
     def __post_init__(self) -> None:
         _checks.positive("lam_inf", self.lam_inf)
@@ -48,10 +105,11 @@ class AdaptiveGain:
             raise _checks.SettingError("lam_0", self.lam_0, f"must be > lam_inf ({self.lam_inf!r})")
         if self.lam_0 > 1.0:
             raise _checks.SettingError("lam_0", self.lam_0, "must be <= 1 (a per-iteration gain)")
+        _checks.choice("norm", self.norm, GAIN_NORMS)
 
-    def __call__(self, error_norm: float) -> float:
-        span = self.lam_0 - self.lam_inf
-        return span * math.exp(-self.slope * error_norm / span) + self.lam_inf
+    def __call__(self, x: float) -> float:
+        """The gain at ``x`` (:attr:`norm` says what ``x`` is)."""
+        return adaptive_gain_law(x, self.lam_0, self.lam_inf, self.slope)
 
 
 @dataclass(frozen=True)
@@ -66,8 +124,8 @@ class IBVSConfig:
         interaction: which ``L_e`` estimate Eq 5 uses: "current", "desired" or "mean".
         max_linear: bound on |v| [m/s]; max_angular: bound on |w| [rad/s] (30 deg/s; the
             task key is ``max_angular_deg``, in deg/s).
-        adaptive: optional :class:`AdaptiveGain` (or a tuple ``(lam_0, lam_inf, slope)``;
-            in a task file the table ``[ibvs.adaptive]``).
+        adaptive: optional :class:`AdaptiveGain` (or a tuple ``(lam_0, lam_inf, slope[, norm])``;
+            in a task file the table ``[ibvs.adaptive]``, keys lam_0, lam_inf, slope, norm).
         translation_only: control (vx, vy, vz) only, rotation held at zero (the
             paper's experiments move the camera in position only).
         min_points: fewest visible points to servo on (3 for 6 DOF).
@@ -95,13 +153,23 @@ class IBVSConfig:
             except _checks.SettingError as err:
                 raise _checks.SettingError(f"adaptive.{err.name}", err.value, err.requirement) from None
             except TypeError as exc:
-                raise ValueError(f"adaptive must be (lam_0, lam_inf, slope), got {self.adaptive!r}") from exc
+                raise ValueError(f"adaptive must be (lam_0, lam_inf, slope[, norm]), got {self.adaptive!r}") from exc
             object.__setattr__(self, "adaptive", gain)
         _checks.boolean("translation_only", self.translation_only)
         _checks.integer("min_points", self.min_points, 1)
 
-    def gain(self, error_norm: float) -> float:
-        return self.lam if self.adaptive is None else self.adaptive(error_norm)
+    def gain(self, error_norm: float, velocity=None) -> float:
+        """The gain per iteration: ``lam``, or the adaptive gain at the pixel error norm
+        ``error_norm`` [px] ("pixels") or at ``||velocity||_inf`` ("visp"; ``velocity`` is
+        the unit-gain twist ``L^+ e``, (n_dof,), and must be given)."""
+        if self.adaptive is None:
+            return self.lam
+        if self.adaptive.norm == "pixels":
+            return self.adaptive(error_norm)
+        if velocity is None:
+            raise ValueError("ibvs.adaptive.norm = 'visp' evaluates the gain on the unit-gain "
+                             "velocity L^+ e, which this controller does not provide")
+        return self.adaptive(gain_argument("visp", None, velocity))
 
 
 def saturate(twist: np.ndarray, max_linear: float, max_angular: float) -> tuple[np.ndarray, float]:
@@ -209,14 +277,19 @@ class IBVS:
         sv_list = sv.tolist()
         tol = sv_list[0] * max(L.shape) * _EPS if sv_list else 0.0
         rank = sum(x > tol for x in sv_list)
-        lam = cfg.gain(enorm)
+        # "visp" evaluates the gain on L^+ e, which a rank-deficient L does not give: NaN there.
+        visp = cfg.adaptive is not None and cfg.adaptive.norm == "visp"
+        lam = math.nan if visp else cfg.gain(enorm)
         condition = sv_list[0] / sv_list[-1] if sv_list[-1] > 0 else math.inf
         if rank < n_dof:
             return ControlOutput.zero(False, f"rank-deficient interaction matrix ({rank} < {n_dof})",
                                       _info(IBVSInfo(enorm, lam, rank, condition, n)))
 
+        velocity = pinv_from_svd(u, sv, vt) @ error  # L^+ e, the twist at unit gain [m, rad]
+        if visp:
+            lam = cfg.gain(enorm, velocity)
         twist = np.zeros(6)
-        twist[:n_dof] = -(lam / cfg.dt) * (pinv_from_svd(u, sv, vt) @ error)
+        twist[:n_dof] = -(lam / cfg.dt) * velocity
         twist, factor = saturate(twist, cfg.max_linear, cfg.max_angular)
         return ControlOutput(twist, True, "", _info(IBVSInfo(enorm, lam, rank, condition, n, factor), True))
 
