@@ -30,6 +30,10 @@ EXPECTED = {
     "6_3_pbvs": (1161, True, None),  # PBVS (not in the paper) under the 6.3 disturbances
     "7_1_experiment1": (172, True, 8),
     "7_2_experiment2": (330, False, 43),  # one blob visible at the start
+    # Start distributions (docs/starts.md): the start drawn from seed 0.
+    "table1_near": (494, True, 25),
+    "table2_near": (535, False, 14),  # Table 2's side: some points start out of view
+    "wide": (46, True, None),  # IBVS on the free camera, lam 0.1
 }
 MARGIN = 1.10
 

@@ -34,6 +34,16 @@ def write_config(cfg: TaskConfig, out: Path) -> None:
     (out / "config.toml").write_text(to_toml(cfg))
 
 
+def start_record(env) -> dict:
+    """The start the episode actually used (``ServoEnv.start_pose``: the configured pose, or
+    the one its start distribution drew at the reset), for summary.json: distribution,
+    position [m] and roll/pitch/yaw [deg] in frame o, and the draws it took."""
+    xyz, rpy = env.start_xyz_rpy
+    return {"start_distribution": env.config.start.distribution,
+            "start_xyz_o": [float(x) for x in xyz], "start_rpy_deg_o": [float(x) for x in rpy],
+            "start_attempts": int(env.start_attempts)}
+
+
 def servo(ep: Episode, *, out: Path | None = None, recording: str = "off", figures: bool = False,
           progress=None, should_stop=lambda: False, extra: dict | None = None) -> Outcome:
     """Run ``ep`` from its config's ``run.seed`` to the end of the episode and summarise it.
@@ -88,6 +98,7 @@ def servo(ep: Episode, *, out: Path | None = None, recording: str = "off", figur
         extra={"recording": recording,
                "recording_complete": bool(getattr(recorder, "complete", True)) and result.recording_ok,
                "plant": cfg.scene.plant, "feature_source": cfg.features.source,
+               **start_record(env),
                "output_dir": None if out is None else str(out), **ep.notes, **(extra or {}),
                **result.learning, **ckpt})
     if out is not None:
