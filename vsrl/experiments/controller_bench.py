@@ -8,13 +8,16 @@ A study of the experiment engine: the episodes are the points of a sweep (`bench
 by `vsrl.experiments.runner` (local pool or Ray, resumable results.jsonl, progress, stop
 signals) like any sweep's.
 
-Start sets: Table 1's start, Table 2's, and N random starts drawn around each (uniform within
-+-5 cm per axis and +-5 deg per roll/pitch/yaw angle; the draw is seeded by `--draw-seed` and
-stored in OUT/starts.json). Disturbances: none (tolerance 1 px), and Section 6.3's (noise
+Start sets: Table 1's start, Table 2's (run seed 0), and N starts around each, "table1_near"
+and "table2_near": the start distributions of tasks/table1_near.toml and tasks/table2_near.toml
+(uniform within +-5 cm per axis and +-5 deg per roll/pitch/yaw angle), start i drawn by the
+environment itself from run seed i = 1..N (docs/starts.md), so a bench episode starts where
+`vsrl run tasks/table1_near.toml --seed i` does. The starts drawn are recorded with each episode
+(start_xyz_o, start_rpy_deg_o, start_attempts) and written to OUT/starts.json. Disturbances: none (tolerance 1 px), and Section 6.3's (noise
 sigma 10 px, the calibration error, PnP depths times 0.3; tolerance 30 px, as tasks/6_3_*.toml). Each
 episode runs `vsrl.experiments.worker.run_point` (the one episode loop) on the arm with the exact
 projection of the four points plus the pixel noise (no render, as the robustness sweep:
-`--pixels` renders instead), run seed = index of the start in its set.
+`--pixels` renders instead).
 
 Controllers (`CONTROLLERS`): IBVS with the current / desired / mean interaction matrix, IBVS
 with an adaptive gain, PBVS, the hybrid with Q-learning and with SARSA, and trained policies
@@ -32,6 +35,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +63,11 @@ CONTROLLERS: dict[str, list[str]] = {
 #: Section 6's starts (paper frame o): position [m], roll/pitch/yaw [deg].
 STARTS = {"table1": ((0.688, -0.7, -0.5), (5.0, -5.0, 5.0)),
           "table2": ((0.6, -0.41, -0.5), (5.0, 40.0, -5.0))}
+#: The tasks whose [start] distribution gives the "<table>_near" sets.
+NEAR_TASKS = {"table1": REPO_ROOT / "tasks" / "table1_near.toml",
+              "table2": REPO_ROOT / "tasks" / "table2_near.toml"}
+#: The summary keys of the start each episode used (vsrl.servo.task_run.start_record).
+START_KEYS = ("start_distribution", "start_xyz_o", "start_rpy_deg_o", "start_attempts")
 
 DISTURBANCES: dict[str, list[str]] = {
     "none": ["controller.tolerance_px=1.0"],
@@ -69,18 +78,57 @@ DISTURBANCES: dict[str, list[str]] = {
 HALTS = ("joint_limit_halt", "singularity_halt")
 
 
-def draw_starts(n: int, seed: int) -> dict[str, list[tuple[list[float], list[float]]]]:
-    """Start sets: each paper start alone, and n draws around it (+-5 cm, +-5 deg, uniform)."""
-    rng = np.random.default_rng(seed)
+def _flat_overrides(prefix: str, table: dict) -> list[str]:
+    """`key=value` overrides of every leaf of a TOML table (nested tables as dotted keys)."""
+    out = []
+    for key, value in table.items():
+        if isinstance(value, dict):
+            out += _flat_overrides(f"{prefix}.{key}", value)
+        else:
+            out.append(override(f"{prefix}.{key}", value))
+    return out
+
+
+def start_sets(n: int) -> dict[str, list[tuple[int, list[str]]]]:
+    """Start sets: set name -> [(run seed, start overrides)]. Each paper start alone (seed 0,
+    no distribution), and "<table>_near": seeds 1..n with the [start] section of
+    ``NEAR_TASKS[table]`` (its pose and distribution), so the environment draws start i from
+    seed i."""
     sets: dict[str, list] = {}
     for name, (pos, rpy) in STARTS.items():
-        sets[name] = [(list(pos), list(rpy))]
-    for name, (pos, rpy) in STARTS.items():
-        dp = rng.uniform(-0.05, 0.05, size=(n, 3))
-        dr = rng.uniform(-5.0, 5.0, size=(n, 3))
-        sets[f"{name}_near"] = [([round(float(x), 6) for x in np.add(pos, a)],
-                                 [round(float(x), 6) for x in np.add(rpy, b)]) for a, b in zip(dp, dr)]
+        sets[name] = [(0, [override("start.position", list(pos)), override("start.rpy_deg", list(rpy)),
+                           'start.distribution="none"'])]
+    for name, path in NEAR_TASKS.items():
+        start = tomllib.loads(path.read_text()).get("start", {})
+        ov = _flat_overrides("start", start)
+        sets[f"{name}_near"] = [(seed, ov) for seed in range(1, n + 1)]
     return sets
+
+
+def drawn_starts(records: list[dict], sets: dict) -> dict:
+    """starts.json from the episodes' records: per set, the start of each seed as the
+    environment drew it (position [m], roll/pitch/yaw [deg], rounded to 1e-6; None if no
+    episode of that seed recorded one), and whether every controller and disturbance saw the
+    same start for the same seed (they must: the start has its own seed stream)."""
+    seen: dict[tuple, set] = {}
+    for r in records:
+        if r.get("start_xyz_o") is None:
+            continue
+        lab = r["labels"]
+        pose = (tuple(round(float(x), 6) for x in r["start_xyz_o"]),
+                tuple(round(float(x), 6) for x in r["start_rpy_deg_o"]))
+        seen.setdefault((lab["start_set"], int(lab["start"])), set()).add(pose)
+    out_sets, seeds, consistent = {}, {}, True
+    for name, members in sets.items():
+        out_sets[name], seeds[name] = [], []
+        for seed, _ in members:
+            poses = seen.get((name, seed), set())
+            consistent &= len(poses) <= 1
+            pose = min(poses) if poses else None
+            out_sets[name].append(None if pose is None else [list(pose[0]), list(pose[1])])
+            seeds[name].append(seed)
+    return {"seeds": seeds, "sets": out_sets, "same_start_per_seed": bool(consistent),
+            "near_tasks": {f"{k}_near": str(p.relative_to(REPO_ROOT)) for k, p in NEAR_TASKS.items()}}
 
 
 def available_controllers(policies: dict[str, str], only: list[str] | None = None):
@@ -110,12 +158,11 @@ def make_points(ctrls: dict[str, list[str]], starts: dict, *, max_iterations: in
               f'features.source="{"pixels" if pixels else "exact"}"']
     points = []
     for dist, dist_ov in DISTURBANCES.items():
-        for set_name, poses in starts.items():
-            for i, (pos, rpy) in enumerate(poses):
+        for set_name, members in starts.items():
+            for seed, start_ov in members:
                 for name, ov in ctrls.items():
-                    labels = {"controller": name, "start_set": set_name, "start": i, "disturbance": dist}
-                    ovs = (*common, *ov, *dist_ov, override("start.position", pos),
-                           override("start.rpy_deg", rpy), f"run.seed={i}", *extra)
+                    labels = {"controller": name, "start_set": set_name, "start": seed, "disturbance": dist}
+                    ovs = (*common, *ov, *dist_ov, *start_ov, f"run.seed={seed}", *extra)
                     points.append(Point(labels=labels, task=str(BASE_TASK.relative_to(REPO_ROOT)),
                                         overrides=tuple(ovs)))
     return points
@@ -173,8 +220,10 @@ def markdown(records: list[dict], *, starts: dict, skipped, meta: dict) -> str:
              f"commit {meta['commit']}; {len(records)} episodes; features: {meta['features']}; "
              f"iteration budget {meta['max_iterations']}.", "",
              "Start sets: `table1`, `table2` (the paper's starts) and `*_near` "
-             f"({meta['seeds']} starts drawn within +-5 cm and +-5 deg of each, draw seed "
-             f"{meta['draw_seed']}, listed in starts.json). Success = converged (error norm under "
+             f"({meta['seeds']} starts within +-5 cm and +-5 deg of each, drawn by the environment "
+             "from run seeds 1.."
+             f"{meta['seeds']} of tasks/table1_near.toml's and tasks/table2_near.toml's start "
+             "distributions, listed in starts.json). Success = converged (error norm under "
              "1 px without disturbance, 30 px under 6.3's). Iterations: median [IQR] over the "
              "successes; errors: median final position / orientation error over all episodes; "
              "path: median camera path length of the successes; min vis: fewest points in view "
@@ -251,8 +300,8 @@ def figure(records: list[dict], starts: dict, path: Path) -> Path:
 def parse_args(argv):
     p = argparse.ArgumentParser(prog="python -m vsrl.bench controllers",
                                 description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", type=int, default=20, help="random starts drawn around each paper start")
-    p.add_argument("--draw-seed", type=int, default=0, help="seed of the start draw")
+    p.add_argument("--seeds", type=int, default=20,
+                   help="starts drawn around each paper start (run seeds 1..N of tasks/table*_near.toml)")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", type=Path, default=REPO_ROOT / "logs" / "bench" / "controllers")
@@ -292,12 +341,11 @@ def main(argv=None) -> int:
     if not ctrls:
         print("error: no controller to bench" + "".join(f"\n  {n}: {w}" for n, w in skipped), file=sys.stderr)
         return 2
-    starts = draw_starts(args.seeds, args.draw_seed)
+    starts = start_sets(args.seeds)
     args.out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(args.out / "starts.json", {"draw_seed": args.draw_seed, "sets": starts})
     points = make_points(ctrls, starts, max_iterations=args.max_iterations, pixels=args.pixels,
                          extra=args.overrides)
-    jobs = runner.make_jobs(bench_sweep(points), points)
+    jobs = runner.make_jobs(bench_sweep(points), points, summary_keys=list(START_KEYS))
     ids = {j["id"] for j in jobs}
     # An episode that raised is run again (the bench's numbers must not miss one).
     todo = runner.pending(jobs, args.out, retry_errors=True)
@@ -311,9 +359,10 @@ def main(argv=None) -> int:
     if code:
         print("\ninterrupted: finished episodes are saved; the same command resumes", file=sys.stderr)
     records = [r for r in res.read_records(args.out) if r["id"] in ids]
+    write_json_atomic(args.out / "starts.json", drawn_starts(records, starts))
     meta = {"command": "python -m vsrl.bench controllers " + " ".join(argv),
             "date": _dt.date.today().isoformat(), "machine": machine(), "commit": git_commit(),
-            "seeds": args.seeds, "draw_seed": args.draw_seed, "max_iterations": args.max_iterations,
+            "seeds": args.seeds, "max_iterations": args.max_iterations,
             "features": "rendered pixels" if args.pixels else "exact projection + pixel noise"}
     write_text_atomic(args.out / "controllers.md", markdown(records, starts=starts, skipped=skipped, meta=meta))
     if records:

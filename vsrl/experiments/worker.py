@@ -88,7 +88,8 @@ def failed_record(job: dict, what: str, exc: BaseException) -> dict:
 
 def run_point(job: dict) -> dict:
     """job: id, labels, task (path as written), task_text, overrides (list of key=value),
-    optionally curves (names of trajectory arrays to keep). Returns a JSON-ready record (see
+    optionally curves (names of trajectory arrays to keep) and summary_keys (more keys of the
+    summary to keep). Returns a JSON-ready record (see
     `METRICS`) with status, converged, wall_time_s and the git commit the worker runs."""
     init_process()
     record = base_record(job, host=platform.node(), pid=os.getpid(), git_commit=code_commit())
@@ -114,6 +115,9 @@ def run_point(job: dict) -> dict:
         result, s = outcome.result, outcome.summary
         record.update(status=result.status, converged=bool(result.converged), error="",
                       **{k: to_jsonable(s.get(k)) for k in METRICS})
+        # A study may ask for more of the summary (e.g. the controller bench: the start the
+        # episode drew, start_xyz_o / start_rpy_deg_o / start_attempts).
+        record.update({k: to_jsonable(s.get(k)) for k in job.get("summary_keys", ())})
         if job.get("curves"):
             arrays = result.trajectory.arrays()
             record.update({name: to_jsonable(arrays[name]) for name in job["curves"]})
