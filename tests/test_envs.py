@@ -28,8 +28,12 @@ def make(**kw):
 
 
 @pytest.mark.parametrize("observation,action,reward",
-                         list(itertools.product(observations.OBSERVATIONS, ("discrete", "twist"),
-                                                rewards.REWARDS)))
+                         [c for c in itertools.product(observations.OBSERVATIONS, ("discrete", "twist"),
+                                                       rewards.REWARDS)
+                          # "goal" pays only goal rewards (compute_reward must give its reward);
+                          # the goal rewards on other observations once each, on "normalised".
+                          if (c[0] == "goal") == (c[2] in rewards.GOAL_REWARDS)
+                          or (c[0] == "normalised" and c[1] == "twist")])
 def test_env_checker_passes(observation, action, reward):
     overrides = FAST + (SMALL_IMAGE if observation == "image" else [])
     env = make(overrides=overrides, observation=observation, action=action, reward=reward, max_steps=20)

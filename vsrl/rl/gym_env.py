@@ -3,10 +3,14 @@
 The same scene, feature pipeline, disturbances, goal s* and termination as ``vsrl.run``; what
 the agent sees, does and is paid is chosen by keyword:
 
-* ``observation``: "features" | "grid" | "image" (``vsrl.rl.observation_encoding``);
+* ``observation``: "features" | "grid" | "image" | "normalised" (every entry in [-1, 1]: errors,
+  image positions and visibility of the points) | "goal" (a Dict for HER: the "normalised"
+  vector, achieved_goal = the measured s, desired_goal = s*) (``vsrl.rl.observation_encoding``);
 * ``action``: "discrete" (the paper's four NN-RL actions) | "twist" (Box(6) in [-1, 1] scaled
   and saturated like IBVS's twist) (``vsrl.rl.action_encoding``);
-* ``reward``: "eq18" | "dense" (``vsrl.rl.reward_shaping``);
+* ``reward``: "eq18" | "dense" | "sparse" | "distance" (``vsrl.rl.reward_shaping``; the last two
+  are functions of the goals, and ``compute_reward(achieved_goal, desired_goal, info)`` gives
+  them vectorised, as HER relabels; observation "goal" needs one of them);
 * ``goal``: "converge" (the task's own end: every point visible and the error norm under
   ``controller.tolerance_px``) | "area1" (the tracked feature's measured cell inside area 1,
   the paper's step 1 - what the discrete actions alone can reach).
@@ -19,6 +23,10 @@ past ours), so a learner can bootstrap from it. ``reset(seed=...)`` re-seeds the
 noise (``ServoEnv.reset(seed)``) and Gymnasium's ``np_random``. ``info``: status (the servo's,
 or "goal" for area 1), iteration, error_norm [px] (inf unless every point is visible),
 is_success.
+
+The registered ids (``vsrl.rl``): ``vsrl/Servo-v0`` takes every keyword; ``vsrl/ServoTable1-v0``,
+``vsrl/ServoTable2-v0`` and ``vsrl/ServoFreeCamera-v0`` fix a task and its settings
+(``preset_overrides``, applied before ``overrides``) and defaults for the rest (docs/environments.md).
 
 Vector environments: ``gymnasium.vector.SyncVectorEnv`` as usual; ``AsyncVectorEnv`` with
 ``context="spawn"`` (or "forkserver") and picklable env factories, e.g.
@@ -78,6 +86,8 @@ class ServoGymEnv(gym.Env):
     Args:
         task: task file (TOML), e.g. "tasks/6_1_1_ideal_qlearning.toml".
         overrides: "section.key=value" strings, as ``vsrl.run --set``.
+        preset_overrides: the same, applied first (a registered id's own settings, so a
+            user's ``overrides`` add to them rather than replace them).
         observation, action, reward, goal: the keywords of the module docstring.
         max_steps: step budget of an episode (default ``controller.max_iterations``).
         render_mode: None or "rgb_array" (the wrist camera's image, (H, W, 3) uint8).
@@ -87,15 +97,22 @@ class ServoGymEnv(gym.Env):
 
     def __init__(self, task: str | Path, overrides=(), observation: str = "features",
                  action: str = "discrete", reward: str = "eq18", goal: str = "converge",
-                 max_steps: int | None = None, render_mode: str | None = None):
+                 max_steps: int | None = None, render_mode: str | None = None,
+                 preset_overrides=()):
         self.observation_kind = _choice("observation", observation, obs_enc.OBSERVATIONS)
         self.action_kind = _choice("action", action, ACTIONS)
         self.reward_kind = _choice("reward", reward, rewards.REWARDS)
         self.goal = _choice("goal", goal, GOALS)
+        goal_reward = reward in rewards.GOAL_REWARDS
+        if observation == "goal" and not goal_reward:
+            raise ValueError(f'observation "goal" needs reward "sparse" or "distance" (the ones '
+                             f"compute_reward gives); got {reward!r}")
+        if goal_reward and goal != "converge":
+            raise ValueError(f'reward {reward!r} pays for reaching s*: it needs goal "converge"')
         if render_mode is not None:
             _choice("render_mode", render_mode, tuple(self.metadata["render_modes"]))
         self.render_mode = render_mode
-        cfg, source = load_task(task, [*overrides, 'run.rerun="off"'])
+        cfg, source = load_task(task, [*preset_overrides, *overrides, 'run.rerun="off"'])
         self.config, self.source = cfg, source
         self.max_steps = int(cfg.controller.max_iterations if max_steps is None else max_steps)
         if self.max_steps < 1:
@@ -111,11 +128,13 @@ class ServoGymEnv(gym.Env):
         self.observation_space = obs_enc.space(observation, len(self.servo.uv_desired), s.width,
                                                s.height, s.greyscale)
         self._uv_desired = np.asarray(self.servo.uv_desired, dtype=float)
+        self._image_size = (s.width, s.height)
+        self._tolerance_px = float(cfg.controller.tolerance_px)
         self._last: ServoStep | None = None
         self._steps = 0
 
     # -- encoding ----------------------------------------------------------------------------
-    def _encode(self, step: ServoStep) -> np.ndarray:
+    def _encode(self, step: ServoStep):
         return obs_enc.encode(self.observation_kind, step.features, step.image, self._uv_desired,
                               self.servo.grid, self.servo.tracked_index)
 
@@ -153,11 +172,26 @@ class ServoGymEnv(gym.Env):
         # The servo may end on convergence under goal "area1" too: it cannot step further.
         terminated = goal or failed or now.status == CONVERGED
         truncated = not terminated and self._steps >= self.max_steps
+        obs = self._encode(now)
         if self.reward_kind == "eq18":
             r = rewards.eq18(now.reward)
+        elif self.reward_kind in rewards.GOAL_REWARDS:
+            goals = obs if self.observation_kind == "goal" else obs_enc.encode_goal(
+                now.features, self._uv_desired, self._image_size)
+            r = float(self.compute_reward(goals["achieved_goal"], goals["desired_goal"], {}))
         else:
             r = rewards.dense(before.features, now.features, self._uv_desired, goal, failed)
-        return self._encode(now), r, terminated, truncated, self._info(now, goal)
+        return obs, r, terminated, truncated, self._info(now, goal)
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None):
+        """The reward of goal vectors (..., 2N) (``reward`` "sparse" or "distance"), vectorised
+        over the leading axes: (...,) float32, the env's own reward for a step whose measured
+        features are ``achieved_goal`` when the goal is ``desired_goal`` (HER relabels with it;
+        ``info`` is unused)."""
+        if self.reward_kind not in rewards.GOAL_REWARDS:
+            raise ValueError(f"compute_reward needs reward 'sparse' or 'distance', not {self.reward_kind!r}")
+        return rewards.goal_reward(self.reward_kind, achieved_goal, desired_goal, self._image_size,
+                                   self._tolerance_px)
 
     def render(self):
         if self.render_mode != "rgb_array" or self._last is None:

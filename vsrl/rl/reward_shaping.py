@@ -11,6 +11,16 @@
   the norm), plus +10 when the goal is reached and -10 when the episode fails (target lost or
   a plant fault). 10 px is about one NN-RL action's displacement of a point (1 deg on the
   paper's clock), so a good step pays ~+1 and each lost point costs as much.
+* ``"sparse"``: 0 when the goal is reached, else -1 (the reward HER is made for): reached when
+  |s - s*| (Eq 1's norm over all 2N coordinates, in px) is under ``controller.tolerance_px``,
+  with s the "goal" observation's achieved goal (a point out of view estimated from the
+  others, ``vsrl.rl.observation_encoding.encode_goal``).
+* ``"distance"``: ``-|s - s*| / (sqrt(N) x half diagonal)``: minus the RMS distance of a point
+  from its desired pixel in half image diagonals (0 at the goal, about -1 for points a half
+  diagonal off; 400 px on 640 x 480).
+
+"sparse" and "distance" are functions of (achieved goal, desired goal) alone, so
+``goal_reward`` is the env's ``compute_reward`` for relabelled goals, vectorised.
 """
 
 from __future__ import annotations
@@ -21,7 +31,11 @@ import numpy as np
 
 from vsrl.control import RewardConfig, ServoObservation
 
-REWARDS = ("eq18", "dense")
+from .observation_encoding import goal_pixel_distance
+
+REWARDS = ("eq18", "dense", "sparse", "distance")
+#: Rewards that are functions of (achieved goal, desired goal): those ``compute_reward`` gives.
+GOAL_REWARDS = ("sparse", "distance")
 #: Eq 18's payout where it is undefined (tracked feature not visible): "farther".
 EQ18_NOT_VISIBLE = RewardConfig().farther
 DENSE_SCALE_PX = 10.0
@@ -51,3 +65,17 @@ def dense(before: ServoObservation, after: ServoObservation, uv_desired: np.ndar
     if failed:
         r += DENSE_FAILURE_PENALTY
     return float(r)
+
+
+def goal_reward(kind: str, achieved: np.ndarray, desired: np.ndarray, image_size: tuple[int, int],
+                tolerance_px: float) -> np.ndarray:
+    """Reward ``kind`` ("sparse" | "distance", module docstring) of goal vectors (..., 2N) of
+    the "goal" observation: (...,) float32, vectorised over the leading axes (HER's batches)."""
+    d = goal_pixel_distance(achieved, desired, image_size)
+    if kind == "sparse":
+        return -(d >= tolerance_px).astype(np.float32)
+    if kind == "distance":
+        n_points = np.shape(achieved)[-1] // 2
+        half_diagonal = 0.5 * math.hypot(float(image_size[0]), float(image_size[1]))
+        return (-d / (math.sqrt(n_points) * half_diagonal)).astype(np.float32)
+    raise ValueError(f"reward {kind!r} is not a goal reward; goal rewards: {', '.join(GOAL_REWARDS)}")
