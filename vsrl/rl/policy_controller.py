@@ -6,6 +6,10 @@ it in training (``vsrl.rl.observation_encoding``) and its deterministic action (
 the mean action for PPO / SAC) becomes a twist exactly as the environment maps it
 (``vsrl.rl.action_encoding.ActionMap``, built from *this* task's config: the paper's action set, or
 IBVS's bounds). One decision per control iteration, nothing learnt online (``learner`` None).
+
+A policy file with a ``controller`` section (``vsrl.rl.policy_file``: residual on IBVS, IBVS
+gain, end-to-end twist; issue 24.4) is built by ``vsrl.rl.learned.build`` instead, with the
+network as its policy and the encodings it was trained with.
 """
 
 from __future__ import annotations
@@ -97,6 +101,9 @@ def from_task(cfg, context):
     except PolicyError as err:
         raise ConfigError(str(err), context.source, key, name) from None
     observation, action = desc["env"]["observation"], desc["env"]["action"]
+    spec = desc.get("controller")
+    if spec is not None:
+        return _learned(spec, desc, net, path, cfg, context)
     if observation not in ("features", "grid"):
         raise ConfigError(f"{path}: a policy on {observation!r} observations cannot run in "
                           "vsrl.run (it sees features, not images)", context.source, key, name)
@@ -115,3 +122,26 @@ def from_task(cfg, context):
                                   cfg.rl.tracked_index, desc["algorithm"])
     return Built(controller, {"policy": str(path), "policy_algorithm": desc["algorithm"],
                               "policy_observation": observation, "policy_action": action})
+
+
+def _learned(spec: dict, desc: dict, net, path: Path, cfg, context):
+    """The controller of a policy file's ``controller`` section (``vsrl.rl.learned``)."""
+    from vsrl.servo.config import ConfigError
+    from vsrl.servo.registry import Built
+    from vsrl.rl import learned
+
+    key, name = "controller.policy", cfg.controller.policy
+    n = len(context.uv_desired)
+    want = (learned.observation_size(spec["kind"], n),), (learned.action_size(spec["kind"]),)
+    have = tuple(desc["observation_space"]["shape"]), tuple(desc["action_space"]["shape"])
+    if have != want:
+        raise ConfigError(f"{path}: policy spaces {have[0]} / {have[1]} do not fit a "
+                          f"{spec['kind']!r} controller on {n} points ({want[0]} / {want[1]})",
+                          context.source, key, name)
+    try:
+        controller = learned.build(spec, cfg, context, policy=net.act)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ConfigError(f"{path}: bad {spec['kind']!r} controller section: {err}", context.source,
+                          key, name) from None
+    return Built(controller, {"policy": str(path), "policy_algorithm": desc["algorithm"],
+                              "policy_controller": spec["kind"]})

@@ -16,6 +16,16 @@ The network is the part of SB3's policy that picks the deterministic action, reb
   mean clipped to the action space (what ``predict(deterministic=True)`` returns);
 * SAC: ``actor.latent_pi`` + ``actor.mu`` -> tanh -> the action space's bounds.
 
+What the network drives is the description's optional ``controller`` section (issue 24.4):
+absent for the policies of ``vsrl.train`` (the network's action is the environment's action,
+``env.action``: a discrete NN-RL action or a twist); otherwise ``{"kind": K, ...}`` with K one
+of ``CONTROLLER_KINDS`` and the settings that kind is built with (``vsrl.rl.learned.build``):
+
+* ``"residual"``: ``ibvs`` (the base IBVS's gain and bounds, ``learned.describe_ibvs``) and
+  ``residual`` (correction bounds, fade, fallback: ``ResidualSettings.describe``);
+* ``"gain"``: ``ibvs``, ``residual`` (its fallback) and ``lam_range`` (the gains the action spans);
+* ``"end_to_end"``: ``bounds`` (6,), the twist per unit action [m/s x 3, rad/s x 3].
+
 Both files are written atomically (temporary file, fsync, rename), weights first, so a reader
 never finds a description whose weights are half written. Any problem reading one raises
 :class:`PolicyError` naming the file.
@@ -36,6 +46,11 @@ ALGORITHMS = ("dqn", "ppo", "sac")
 #: The head of each algorithm's network: what its output means.
 HEADS = {"dqn": "q_values", "ppo": "mean", "sac": "tanh_mean"}
 ACTIVATIONS = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}
+#: Kinds of the optional ``controller`` section (module docstring).
+CONTROLLER_KINDS = ("residual", "gain", "end_to_end")
+#: The keys each kind's section must carry.
+CONTROLLER_KEYS = {"residual": ("ibvs", "residual"), "gain": ("ibvs", "residual", "lam_range"),
+                   "end_to_end": ("bounds",)}
 
 
 class PolicyError(ValueError):
@@ -205,6 +220,16 @@ def _check_description(desc, where: str) -> None:
         raise PolicyError(f"{where}: policy description is incomplete or malformed: {err!r}") from None
     if not ok:
         raise PolicyError(f"{where}: policy description is malformed (network, spaces or env keywords)")
+    spec = desc.get("controller")
+    if spec is not None:
+        if not isinstance(spec, dict) or spec.get("kind") not in CONTROLLER_KINDS:
+            raise PolicyError(f"{where}: controller section {spec!r} has no kind of "
+                              f"{', '.join(CONTROLLER_KINDS)}")
+        missing = [k for k in CONTROLLER_KEYS[spec["kind"]] if k not in spec]
+        if missing:
+            raise PolicyError(f"{where}: a {spec['kind']!r} controller section lacks {', '.join(missing)}")
+        if desc["action_space"]["type"] != "box":
+            raise PolicyError(f"{where}: a {spec['kind']!r} controller needs a Box action space")
 
 
 def load(json_path: str | Path) -> tuple[dict, PolicyNet]:
