@@ -223,7 +223,7 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
-def main(argv) -> int:
+def main(argv, prog: str = "python -m vsrl.rl.recipes") -> int:
     """``vsrl train --recipe NAME ...`` (dispatched by ``vsrl.rl.training``); exit code."""
     args = parse_args(argv)
     if args.steps is not None and args.steps < 1:
@@ -231,10 +231,14 @@ def main(argv) -> int:
         return 2
     out = args.out or (REPO_ROOT / "logs" / "train" / "recipes" /
                        f"{args.recipe}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}")
-    command = "vsrl train " + " ".join(shlex.quote(a) for a in argv)
+    command = prog + " " + " ".join(shlex.quote(a) for a in argv)
     model, episodes, wall, steps = train(args.recipe, steps=args.steps, seed=args.seed, n_envs=args.envs,
                                          quiet=args.quiet)
     path = save(out, args.recipe, model, episodes, wall, steps, args.seed, command)
     if not args.quiet:
         print(f"{args.recipe}: {steps} steps in {wall:.0f} s, {len(episodes)} episodes; policy {path}")
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
