@@ -405,9 +405,9 @@ class ServoEnv:
                 f"{start.max_attempts} draws sees "
                 f"{'every target point' if start.min_visible is None else f'{start.min_visible} target points'}"
                 f" inside the image shrunk by "
-                f"start.margin_px = {start.margin_px:g} px and is reachable ({unreachable} "
-                f"seeing every point were out of the plant's reach); widen the image margin, "
-                f"narrow the distribution or raise start.max_attempts", self.source,
+                f"start.margin_px = {start.margin_px:g} px and is reachable ({unreachable} draws "
+                f"seeing enough points were out of the plant's reach); lower start.margin_px "
+                f"or start.min_visible, narrow the distribution or raise start.max_attempts", self.source,
                 "start.max_attempts", start.max_attempts) from None
         finally:
             # The task's own start stays the configured one (e.g. for _measure_goal's restore).
