@@ -94,7 +94,7 @@ class _Episodes:
     """SB3 callback collecting finished episodes (step, return, length, status, success)."""
 
     @staticmethod
-    def make(total: int, quiet: bool):
+    def make(total: int, quiet: bool, minutes: float | None = None):
         from stable_baselines3.common.callbacks import BaseCallback
 
         class Episodes(BaseCallback):
@@ -102,6 +102,8 @@ class _Episodes:
                 super().__init__()
                 self.episodes: list[dict] = []
                 self.next_print = total // 20
+                self.deadline = None if minutes is None else time.perf_counter() + 60.0 * minutes
+                self.stopped_early = False
 
             def _on_step(self) -> bool:
                 for info in self.locals.get("infos", []):
@@ -116,13 +118,18 @@ class _Episodes:
                           f"  success {sum(e['success'] for e in recent)}/{len(recent)}"
                           f"  length {sum(e['length'] for e in recent) / len(recent):5.0f}", flush=True)
                     self.next_print += max(1, total // 20)
+                if self.deadline is not None and time.perf_counter() > self.deadline:
+                    self.stopped_early = True
+                    return False  # the wall-clock budget is spent: keep the policy so far
                 return True
 
         return Episodes()
 
 
-def train(name: str, *, steps: int | None = None, seed: int = 0, n_envs: int | None = None, quiet: bool = True):
-    """Train recipe ``name``; (model, episodes, wall time [s], steps)."""
+def train(name: str, *, steps: int | None = None, seed: int = 0, n_envs: int | None = None, quiet: bool = True,
+          minutes: float | None = None):
+    """Train recipe ``name`` for ``steps`` (or until ``minutes`` of wall clock are spent);
+    (model, episodes, wall time [s], steps)."""
     import torch
     from stable_baselines3 import PPO
 
@@ -134,7 +141,7 @@ def train(name: str, *, steps: int | None = None, seed: int = 0, n_envs: int | N
     if n_envs is not None and n_envs * hp["n_steps"] < hp["batch_size"]:
         hp["batch_size"] = n_envs * hp["n_steps"]
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **hp)
-    callback = _Episodes.make(steps, quiet)
+    callback = _Episodes.make(steps, quiet, minutes)
     t0 = time.perf_counter()
     try:
         model.learn(total_timesteps=steps, callback=callback)
@@ -218,6 +225,7 @@ def parse_args(argv):
     p.add_argument("--steps", type=int, help="training steps (default: the recipe's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--envs", type=int, help="parallel environments (default: the recipe's)")
+    p.add_argument("--minutes", type=float, help="wall-clock budget: stop training when it is spent")
     p.add_argument("--out", type=Path)
     p.add_argument("--quiet", action="store_true")
     return p.parse_args(argv)
@@ -233,7 +241,7 @@ def main(argv, prog: str = "python -m vsrl.rl.recipes") -> int:
                        f"{args.recipe}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}")
     command = prog + " " + " ".join(shlex.quote(a) for a in argv)
     model, episodes, wall, steps = train(args.recipe, steps=args.steps, seed=args.seed, n_envs=args.envs,
-                                         quiet=args.quiet)
+                                         quiet=args.quiet, minutes=args.minutes)
     path = save(out, args.recipe, model, episodes, wall, steps, args.seed, command)
     if not args.quiet:
         print(f"{args.recipe}: {steps} steps in {wall:.0f} s, {len(episodes)} episodes; policy {path}")
