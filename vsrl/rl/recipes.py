@@ -185,8 +185,10 @@ def plot_curves(path: Path, episodes: list[dict], title: str) -> None:
     plt.close(fig)
 
 
-def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: int, command: str) -> Path:
-    """Write the policy (with its training facts), the episode log and the curves into ``out``."""
+def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: int, command: str,
+         commit: str | None = None, machine_at_start: str | None = None) -> Path:
+    """Write the policy (with its training facts), the episode log and the curves into ``out``;
+    ``commit`` and ``machine_at_start``: the code and machine the training started with."""
     from vsrl.util.provenance import git_commit, machine
 
     from . import policy_file
@@ -201,7 +203,8 @@ def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: i
              "training": {"recipe": name, "command": command, "seed": seed, "steps": steps,
                           "wall_time_s": round(wall, 1), "episodes": len(episodes),
                           "successes_last_100": sum(e["success"] for e in episodes[-100:]),
-                          "commit": git_commit(), "machine": machine(),
+                          "commit": commit or git_commit(), "machine_at_start": machine_at_start,
+                          "machine_at_end": machine(),
                           "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
                           "algorithm": "ppo", "hyperparameters": _jsonable(recipe.hyperparameters)}}
     path = policy_file.save(out / "policy.json", model, "ppo", facts)
@@ -239,10 +242,13 @@ def main(argv, prog: str = "python -m vsrl.rl.recipes") -> int:
         return 2
     out = args.out or (REPO_ROOT / "logs" / "train" / "recipes" /
                        f"{args.recipe}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}")
+    from vsrl.util.provenance import git_commit, machine
+
     command = prog + " " + " ".join(shlex.quote(a) for a in argv)
+    commit, at_start = git_commit(), machine()
     model, episodes, wall, steps = train(args.recipe, steps=args.steps, seed=args.seed, n_envs=args.envs,
                                          quiet=args.quiet, minutes=args.minutes)
-    path = save(out, args.recipe, model, episodes, wall, steps, args.seed, command)
+    path = save(out, args.recipe, model, episodes, wall, steps, args.seed, command, commit, at_start)
     if not args.quiet:
         print(f"{args.recipe}: {steps} steps in {wall:.0f} s, {len(episodes)} episodes; policy {path}")
     return 0
