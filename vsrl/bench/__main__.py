@@ -1,6 +1,7 @@
-"""`python -m vsrl.bench loop|learning|timebase|micro|controllers|render|peers [options]`; see
-`vsrl.bench.loop`, `vsrl.bench.learning`, `vsrl.bench.timebase`, `vsrl.bench.micro`,
-`vsrl.experiments.controller_bench`, `vsrl.bench.render` and `vsrl.bench.peers`."""
+"""`python -m vsrl.bench loop|learning|timebase|micro|controllers|render|peers|random-actions
+[options]`; see `vsrl.bench.loop`, `vsrl.bench.learning`, `vsrl.bench.timebase`, `vsrl.bench.micro`,
+`vsrl.experiments.controller_bench`, `vsrl.bench.render`, `vsrl.bench.peers` and
+`vsrl.bench.random_actions`."""
 
 from __future__ import annotations
 
@@ -67,6 +68,10 @@ def main(argv=None) -> int:
         from .peers import main as peers_main
 
         return peers_main(argv[1:])
+    if argv[:1] == ["random-actions"]:
+        from .random_actions import main as random_actions_main
+
+        return random_actions_main(argv[1:])
     args = parse_args(argv)
     if args.which == "timebase":
         from .timebase import format_reports, run_timebase_benchmark
