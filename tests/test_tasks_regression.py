@@ -33,7 +33,7 @@ EXPECTED = {
     # Start distributions (docs/starts.md): the start drawn from seed 0.
     "table1_near": (494, True, 25),
     "table2_near": (535, False, 14),  # Table 2's side: some points start out of view
-    "wide": (46, True, None),  # IBVS on the free camera, lam 0.1
+    "wide": (53, True, None),  # IBVS on the free camera, lam 0.1
 }
 MARGIN = 1.10
 

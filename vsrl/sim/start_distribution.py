@@ -9,7 +9,8 @@ Two shapes, both drawn from a generator the caller owns (the environment's own s
   hhcaz/CNS: cameras on a sphere cap around the target, looking at it, turned about the
   optical axis and slightly tilted). The camera sits at ``distance_m`` from the target's
   centre, ``elevation_deg`` away from the desired optical axis (0 = straight in front of the
-  target, as the desired pose is), at an azimuth uniform in ``azimuth_deg``; it looks at the
+  target, as the desired pose is; uniform over the area of that cap of the sphere, as CNS
+  draws it), at an azimuth uniform in ``azimuth_deg``; it looks at the
   centre, is turned about its optical axis by ``roll_deg``, then tilted about its own x and y
   axes by up to ``tilt_deg``.
 
@@ -92,9 +93,13 @@ class StartShell:
     def draw(self, rng: np.random.Generator, desired_oMc: np.ndarray,
              target_center_o: np.ndarray, **_) -> np.ndarray:
         """oMc (4, 4) of one draw: distance, elevation, azimuth, roll, tilt x, tilt y (in that
-        order from ``rng``), around ``target_center_o`` (3,) [m] seen from ``desired_oMc``'s side."""
+        order from ``rng``; each uniform, the elevation uniform over the cap's area), around
+        ``target_center_o`` (3,) [m] seen from ``desired_oMc``'s side."""
         d = rng.uniform(*self.distance_m)
-        elev = math.radians(rng.uniform(*self.elevation_deg))
+        # Uniform over the cap's area, as CNS samples it: cos(elevation) uniform (an angle
+        # drawn uniformly would crowd the starts near the axis).
+        lo, hi = (math.radians(a) for a in self.elevation_deg)
+        elev = math.acos(rng.uniform(math.cos(hi), math.cos(lo)))
         azim = math.radians(rng.uniform(*self.azimuth_deg))
         roll = math.radians(rng.uniform(*self.roll_deg))
         tilt = np.radians(rng.uniform(-self.tilt_deg, self.tilt_deg, 2))
