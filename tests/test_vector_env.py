@@ -56,6 +56,27 @@ def test_exponential_map_is_pinocchios_exp6_and_small_angles_are_exact():
     assert np.allclose(R, se3_exp(0.5 * xi)[0], atol=1e-15)
 
 
+@pytest.mark.parametrize("shape", ["box", "shell"])
+def test_batched_start_draws_are_the_single_draws(shape):
+    """Each member's start and attempt count are draw_valid's on a generator seeded the same,
+    the redraws included (a margin that refuses some draws)."""
+    from vsrl.sim import batch_start, start_distribution as sd
+    from vsrl.sim.poses import pose_from_xyz_rpy
+
+    geometry = BatchServo(load_task(WIDE)[0], 1).geometry
+    dist = sd.StartBox((0.1, 0.1, 0.2), (10.0, 10.0, 30.0)) if shape == "box" else sd.StartShell(
+        distance_m=(0.3, 0.9), elevation_deg=(5.0, 40.0), roll_deg=(-90.0, 60.0), tilt_deg=8.0)
+    start = pose_from_xyz_rpy([0.7, -0.65, -0.2], [4.0, -3.0, 8.0])
+    kw = dict(start_oMc=start, desired_oMc=geometry.desired_oMc, points_o=geometry.points_o,
+              intrinsics=geometry.intrinsics, margin_px=60.0, max_attempts=100)
+    R, p, attempts = batch_start.draw_valid(dist, [np.random.default_rng(s) for s in range(200)], **kw)
+    assert attempts.max() > 1
+    for s in range(200):
+        oMc, n = sd.draw_valid(dist, np.random.default_rng(s), **kw)
+        assert n == attempts[s]
+        assert np.allclose(R[s], oMc[:3, :3], atol=1e-13) and np.allclose(p[s], oMc[:3, 3], atol=1e-13)
+
+
 def test_the_batch_measures_the_goal_servoenv_measures_and_refuses_what_it_cannot_batch():
     cfg, src = load_task(TASK_63, NOISY + ['run.rerun="off"'])
     env = ServoEnv(cfg, src)

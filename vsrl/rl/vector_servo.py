@@ -44,7 +44,8 @@ from vsrl.servo.config import ConfigError, TaskConfig
 from vsrl.servo.env import ServoEnv, camera_settings, scene_config
 from vsrl.sim import assets, poses
 from vsrl.sim import batch_free_camera
-from vsrl.sim.start_distribution import StartError, draw_valid
+from vsrl.sim import batch_start
+from vsrl.sim.start_distribution import StartError
 from vsrl.sim.task import PAPER_WORLD_SITE, scene_file
 from vsrl.vision import DepthEstimator, transform_points
 from vsrl.vision.batch_camera import BatchPixelNoise, exact_features
@@ -217,23 +218,22 @@ class BatchServo:
         self.noise.seed(member, _stream(seed, 0))
         self.start_rngs[member] = _stream(seed, START_STREAM)
 
-    def _start_pose(self, member: int) -> np.ndarray:
-        """A drawn start, as ``ServoEnv._reset_drawn`` draws it (``draw_valid`` on the member's
-        start stream, the config's margin, attempts and visibility rule; every pose is
-        reachable by a free camera). The plant is then reset at the pose's position and
-        roll/pitch/yaw (``task.set_start_pose``), which the round trip here repeats."""
+    def _draw_starts(self, members: np.ndarray) -> None:
+        """Drawn starts for ``members``, as ``ServoEnv._reset_drawn`` draws them (``draw_valid``
+        on each member's start stream, with the config's margin, attempts and visibility rule;
+        a free camera reaches every pose), batched (``vsrl.sim.batch_start``)."""
         g, start = self.geometry, self.config.start
         try:
-            oMc, attempts = draw_valid(self.distribution, self.start_rngs[member], start_oMc=g.start_oMc,
-                                       desired_oMc=g.desired_oMc, points_o=g.points_o,
-                                       intrinsics=g.intrinsics, margin_px=start.margin_px,
-                                       max_attempts=start.max_attempts, min_visible=start.min_visible)
+            R, p, attempts = batch_start.draw_valid(
+                self.distribution, [self.start_rngs[m] for m in members.tolist()],
+                start_oMc=g.start_oMc, desired_oMc=g.desired_oMc, points_o=g.points_o,
+                intrinsics=g.intrinsics, margin_px=start.margin_px, max_attempts=start.max_attempts,
+                min_visible=start.min_visible)
         except StartError:
             raise ConfigError(f"no start drawn from the {start.distribution!r} distribution in "
                               f"{start.max_attempts} draws is valid", self.source,
                               "start.max_attempts", start.max_attempts) from None
-        self.start_attempts[member] = attempts
-        return poses.pose_from_xyz_rpy(*poses.xyz_rpy_from_pose(oMc))
+        self.R[members], self.p[members], self.start_attempts[members] = R, p, attempts
 
     def reset(self, members=None, seeds=None) -> None:
         """Start the episodes of ``members`` (an index array; default all). ``seeds``: None, or
@@ -250,10 +250,8 @@ class BatchServo:
         if self.distribution is None:
             self.R[members] = self.geometry.start_oMc[:3, :3]
             self.p[members] = self.geometry.start_oMc[:3, 3]
-        else:
-            for m in members.tolist():
-                oMc = self._start_pose(m)
-                self.R[m], self.p[m] = oMc[:3, :3], oMc[:3, 3]
+        elif len(members):
+            self._draw_starts(members)
         self.iteration[members] = 1
         self.lost_for[members] = 0
         self.prev_uv[members] = np.nan
