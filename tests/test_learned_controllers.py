@@ -109,7 +109,8 @@ def test_settings_reject_bad_values():
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """A tiny training run of each recipe (256 steps, one environment) and its output folder."""
+    """A tiny training run of each recipe (256 steps, one environment, 40-step episodes) and its
+    output folder."""
     import torch
 
     from vsrl.rl import recipes
@@ -118,7 +119,7 @@ def trained(tmp_path_factory):
     out = {}
     for name in recipes.RECIPES:
         folder = tmp_path_factory.mktemp(name)
-        assert recipes.main(["--recipe", name, "--steps", "256", "--envs", "1", "--out", str(folder),
+        assert recipes.main(["--recipe", name, "--steps", "256", "--envs", "1", "--episode-steps", "40", "--out", str(folder),
                              "--quiet"]) == 0
         out[name] = folder
     return out

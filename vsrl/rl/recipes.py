@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import datetime as _dt
 import math
 import shlex
@@ -127,7 +128,7 @@ class _Episodes:
 
 
 def train(name: str, *, steps: int | None = None, seed: int = 0, n_envs: int | None = None, quiet: bool = True,
-          minutes: float | None = None):
+          minutes: float | None = None, episode_steps: int | None = None):
     """Train recipe ``name`` for ``steps`` (or until ``minutes`` of wall clock are spent);
     (model, episodes, wall time [s], steps)."""
     import torch
@@ -135,6 +136,8 @@ def train(name: str, *, steps: int | None = None, seed: int = 0, n_envs: int | N
 
     torch.set_num_threads(1)  # tiny MLPs: threads only contend
     recipe = RECIPES[name]
+    if episode_steps is not None:
+        recipe = dataclasses.replace(recipe, max_steps=int(episode_steps))
     steps = recipe.steps if steps is None else int(steps)
     env = make_env(recipe, n_envs, seed)
     hp = dict(recipe.hyperparameters)
@@ -148,6 +151,24 @@ def train(name: str, *, steps: int | None = None, seed: int = 0, n_envs: int | N
     finally:
         env.close()
     return model, callback.episodes, time.perf_counter() - t0, model.num_timesteps
+
+
+def zero_model(name: str, seed: int = 0):
+    """An untrained PPO model of recipe ``name`` whose deterministic action is exactly 0: the
+    base controller alone (the residual's ablation: IBVS and its fallback, no correction)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    recipe = RECIPES[name]
+    env = make_env(recipe, 1, seed)
+    hp = dict(recipe.hyperparameters, batch_size=recipe.hyperparameters["n_steps"])
+    model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **hp)
+    env.close()
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+    return model
 
 
 def write_episodes(path: Path, episodes: list[dict]) -> None:
@@ -186,7 +207,8 @@ def plot_curves(path: Path, episodes: list[dict], title: str) -> None:
 
 
 def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: int, command: str,
-         commit: str | None = None, machine_at_start: str | None = None) -> Path:
+         commit: str | None = None, machine_at_start: str | None = None,
+         episode_steps: int | None = None) -> Path:
     """Write the policy (with its training facts), the episode log and the curves into ``out``;
     ``commit`` and ``machine_at_start``: the code and machine the training started with."""
     from vsrl.util.provenance import git_commit, machine
@@ -196,7 +218,7 @@ def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: i
     recipe = RECIPES[name]
     out.mkdir(parents=True, exist_ok=True)
     facts = {"env": {"observation": recipe.spec["kind"], "action": recipe.spec["kind"],
-                     "max_steps": recipe.max_steps},
+                     "max_steps": episode_steps or recipe.max_steps},
              "controller": recipe.spec,
              "task": {"name": "learned_" + name, "file": BASE_TASK, "overrides": list(TRAIN_OVERRIDES),
                       "starts": [list(map(list, s)) for s in PAPER_STARTS], "box": list(recipe.box)},
@@ -214,6 +236,26 @@ def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: i
     return path
 
 
+def ship(folder: Path, name: str) -> Path:
+    """Copy a training folder's policy to ``policies/NAME.json`` + ``.pt`` and its episode log
+    and curves to ``docs/bench/learned_NAME_episodes.csv`` / ``_curves.png``; the JSON's path."""
+    import json
+    import shutil
+
+    from vsrl.util.atomic_files import write_text_atomic
+
+    folder = Path(folder)
+    desc = json.loads((folder / "policy.json").read_text())
+    shutil.copyfile(folder / desc["weights"], REPO_ROOT / "policies" / f"{name}.pt")
+    desc["weights"] = f"{name}.pt"
+    target = REPO_ROOT / "policies" / f"{name}.json"
+    write_text_atomic(target, json.dumps(desc, indent=2))
+    for src, dst in (("episodes.csv", "episodes.csv"), ("curves.png", "curves.png")):
+        if (folder / "curves.png").is_file():  # written when training had episodes
+            shutil.copyfile(folder / src, REPO_ROOT / "docs" / "bench" / f"learned_{name}_{dst}")
+    return target
+
+
 def _jsonable(d):
     if isinstance(d, dict):
         return {k: _jsonable(v) for k, v in d.items()}
@@ -228,8 +270,13 @@ def parse_args(argv):
     p.add_argument("--steps", type=int, help="training steps (default: the recipe's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--envs", type=int, help="parallel environments (default: the recipe's)")
+    p.add_argument("--episode-steps", type=int, help="step budget of an episode (default: the recipe's)")
     p.add_argument("--minutes", type=float, help="wall-clock budget: stop training when it is spent")
     p.add_argument("--out", type=Path)
+    p.add_argument("--zero", action="store_true",
+                   help="no training: a policy whose action is 0 (the base controller alone)")
+    p.add_argument("--ship", metavar="NAME", help="also copy the policy to policies/NAME.json and its "
+                   "curves to docs/bench/learned_NAME_*")
     p.add_argument("--quiet", action="store_true")
     return p.parse_args(argv)
 
@@ -246,9 +293,16 @@ def main(argv, prog: str = "python -m vsrl.rl.recipes") -> int:
 
     command = prog + " " + " ".join(shlex.quote(a) for a in argv)
     commit, at_start = git_commit(), machine()
-    model, episodes, wall, steps = train(args.recipe, steps=args.steps, seed=args.seed, n_envs=args.envs,
-                                         quiet=args.quiet, minutes=args.minutes)
-    path = save(out, args.recipe, model, episodes, wall, steps, args.seed, command, commit, at_start)
+    if args.zero:
+        model, episodes, wall, steps = zero_model(args.recipe, args.seed), [], 0.0, 0
+    else:
+        model, episodes, wall, steps = train(args.recipe, steps=args.steps, seed=args.seed, n_envs=args.envs,
+                                             quiet=args.quiet, minutes=args.minutes,
+                                             episode_steps=args.episode_steps)
+    path = save(out, args.recipe, model, episodes, wall, steps, args.seed, command, commit, at_start,
+                args.episode_steps)
+    if args.ship:
+        path = ship(out, args.ship)
     if not args.quiet:
         print(f"{args.recipe}: {steps} steps in {wall:.0f} s, {len(episodes)} episodes; policy {path}")
     return 0
