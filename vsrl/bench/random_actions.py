@@ -11,9 +11,15 @@ counts: the servo's, or "truncated"), their lengths, and the share of the envelo
 whose joint motion the mapping slowed (``JointCommand.scale < 1`` with status OK at the step's
 last re-mapping).
 
-Default tasks: tasks/6_1_1_ideal_qlearning.toml (the paper's Table 1 start, the one the issue's
-48-episode run used) and tasks/table1_near.toml (starts drawn around it). ``--out FILE`` writes
-the markdown report (date, machine, commit, command).
+It also reports what the physics did: the largest joint speed |qdot| [rad/s] (the command is at
+most pi) and the closest any joint came to its position limit [deg] (negative: past it).
+
+Default configurations: tasks/6_1_1_ideal_qlearning.toml (the paper's Table 1 start, the one the
+issue's 48-episode run used) and tasks/table1_near.toml (starts drawn around it), each on the
+task's physics (50 ms MuJoCo steps), and tasks/table1_near.toml on the physics of the
+ready-made arm ids (``vsrl.rl.ARM_PHYSICS``: 5 ms steps). ``--task`` (repeatable) and ``--set``
+(applied to every task) choose others; ``--out FILE`` writes the markdown report (date,
+machine, commit, command).
 """
 
 from __future__ import annotations
@@ -29,19 +35,29 @@ import numpy as np
 
 from .common import REPO_ROOT, machine
 
-DEFAULT_TASKS = ("tasks/6_1_1_ideal_qlearning.toml", "tasks/table1_near.toml")
 MODES = ("halt", "scale")
+
+
+def default_configurations() -> list[tuple[str, tuple[str, ...]]]:
+    """(task, overrides) of the default run (module docstring)."""
+    from vsrl.rl import ARM_PHYSICS
+
+    return [("tasks/6_1_1_ideal_qlearning.toml", ()), ("tasks/table1_near.toml", ()),
+            ("tasks/table1_near.toml", tuple(ARM_PHYSICS))]
 
 
 @dataclass
 class ModeResult:
     task: str
+    overrides: tuple[str, ...]
     envelope: str
     statuses: list[str] = field(default_factory=list)  # how each episode ended
     lengths: list[int] = field(default_factory=list)  # steps taken
     slowed: int = 0  # steps whose first mapping scaled the joint motion below 1
     steps: int = 0
     seconds: float = 0.0
+    max_joint_speed: float = 0.0  # [rad/s] over every step's end state
+    min_limit_distance: float = float("inf")  # [rad] to the nearest position limit
 
     def counts(self) -> dict[str, int]:
         return dict(collections.Counter(self.statuses).most_common())
@@ -51,11 +67,14 @@ class ModeResult:
         counts = ", ".join(f"{k} {v}" for k, v in self.counts().items())
         faults = sum(s.endswith("_halt") for s in self.statuses)
         slowed = f"{100.0 * self.slowed / max(self.steps, 1):.0f} %"
-        return (f"| `{self.task}` | {self.envelope} | {counts} | {faults}/{len(n)} | "
-                f"{int(np.median(n))} [{n.min()}, {n.max()}] | {n.mean():.1f} | {slowed} |")
+        physics = (", ".join(o.removeprefix("scene.") for o in self.overrides
+                             if "substeps" in o) or "task's")
+        return (f"| `{Path(self.task).stem}` | {physics} | {self.envelope} | {counts} | "
+                f"{faults}/{len(n)} | {int(np.median(n))} [{n.min()}, {n.max()}] | {n.mean():.1f} | "
+                f"{slowed} | {self.max_joint_speed:.1f} | {np.degrees(self.min_limit_distance):.1f} |")
 
 
-def run_mode(task: str, envelope: str, seeds: int, max_steps: int) -> ModeResult:
+def run_mode(task: str, overrides, envelope: str, seeds: int, max_steps: int) -> ModeResult:
     """The random-action episodes of one task and envelope (module docstring)."""
     import gymnasium as gym
 
@@ -64,9 +83,11 @@ def run_mode(task: str, envelope: str, seeds: int, max_steps: int) -> ModeResult
     env = gym.make(vsrl.rl.ENV_ID, task=task, observation="normalised", action="twist",
                    reward="dense", max_steps=max_steps,
                    overrides=['features.source="exact"', 'scene.plant="arm"', 'scene.robot="ur5"',
-                              f'scene.twist_envelope="{envelope}"'])
-    out = ModeResult(task, envelope)
-    plant = env.unwrapped.servo.task.plant
+                              *overrides, f'scene.twist_envelope="{envelope}"'])
+    out = ModeResult(task, tuple(overrides), envelope)
+    servo = env.unwrapped.servo
+    plant, data = servo.task.plant, servo.physics.data
+    lower, upper = plant.kinematics.lower, plant.kinematics.upper
     start = time.perf_counter()
     try:
         for seed in range(seeds):
@@ -79,6 +100,10 @@ def run_mode(task: str, envelope: str, seeds: int, max_steps: int) -> ModeResult
                 out.steps += 1
                 cmd = plant.last_command
                 out.slowed += cmd.status == 0 and cmd.scale < 1.0  # Status.OK, slowed not halted
+                q = data.qpos
+                out.max_joint_speed = max(out.max_joint_speed, float(np.max(np.abs(data.qvel))))
+                out.min_limit_distance = min(out.min_limit_distance,
+                                             float(np.min(np.minimum(q - lower, upper - q))))
                 if terminated or truncated:
                     out.statuses.append(info["status"] if terminated else "truncated")
                     out.lengths.append(k)
@@ -108,12 +133,15 @@ def report(results: list[ModeResult], seeds: int, max_steps: int, command: str) 
         "Slowed: share of steps whose joint motion the mapping scaled below 1 without halting "
         "(singularity, speed or joint-limit factor) at the step's last re-mapping.",
         "",
-        "| task | envelope | episode ends | halts | length: median [min, max] | mean length | slowed |",
-        "|---|---|---|---|---|---|---|",
+        "Max |qdot|: the largest joint speed at the end of a step [rad/s] (commands are at most "
+        "pi); limit: the closest a joint came to its position limit [deg], negative past it.",
+        "",
+        "| task | physics | envelope | episode ends | halts | length: median [min, max] | "
+        "mean length | slowed | max qdot | limit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
         *[r.row() for r in results],
         "",
-        "Wall time: " + ", ".join(f"{r.envelope} on `{Path(r.task).stem}` {r.seconds:.1f} s"
-                                  for r in results) + ".",
+        "Wall time per row: " + ", ".join(f"{r.seconds:.1f} s" for r in results) + ".",
         "",
     ]
     return "\n".join(lines)
@@ -123,7 +151,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m vsrl.bench random-actions", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", dest="tasks", action="append", metavar="TOML",
-                   help=f"task file (repeatable; default {' and '.join(DEFAULT_TASKS)})")
+                   help="task file (repeatable; default: the configurations of the module docstring)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting for every task given by --task")
     p.add_argument("--seeds", type=int, default=48, help="episodes per task and mode (seeds 0..N-1)")
     p.add_argument("--max-steps", type=int, default=200)
     p.add_argument("--out", type=Path, help="write the markdown report here")
@@ -134,12 +164,14 @@ def main(argv=None) -> int:
 
     prepare_process()
     results = []
-    for task in args.tasks or DEFAULT_TASKS:
+    configurations = ([(t, tuple(args.overrides)) for t in args.tasks] if args.tasks
+                      else default_configurations())
+    for task, overrides in configurations:
         path = Path(task)
         if not path.is_file() and not (REPO_ROOT / path).is_file():
             p.error(f"task file not found: {task}")
         for mode in MODES:
-            r = run_mode(task, mode, args.seeds, args.max_steps)
+            r = run_mode(task, overrides, mode, args.seeds, args.max_steps)
             print(r.row(), flush=True)
             results.append(r)
     command = "python -m vsrl.bench random-actions " + " ".join(sys.argv[1:] if argv is None else argv)

@@ -17,7 +17,8 @@ The ids (docs/environments.md):
   1 px noise; ``vsrl/ServoFreeCamera-v0``: the free camera from CNS-style shell starts
   (tasks/wide.toml). Each: "normalised" observations, "twist" actions, the "dense" reward, goal
   "converge", the arm's safe envelope on (``scene.twist_envelope = "scale"``: slowed, never
-  halted, near singularities and joint limits) and ``max_episode_steps`` in its spec
+  halted, near singularities and joint limits; on the arm, 5 ms physics steps, ``ARM_PHYSICS``)
+  and ``max_episode_steps`` in its spec
   (``EPISODE_STEPS``). Keywords change the defaults (``observation="goal", reward="sparse"`` for
   HER); ``overrides`` add to the id's settings. For another budget pass both
   ``max_steps=M`` (the environment's) and ``max_episode_steps=M`` (the time limit).
@@ -41,9 +42,16 @@ PRESET_OVERRIDES = ('features.source="exact"', 'scene.twist_envelope="scale"')
 EPISODE_STEPS = {TABLE1_ID: 1000, TABLE2_ID: 1000, FREE_CAMERA_ID: 300}
 TASKS = {TABLE1_ID: "tasks/table1_near.toml", TABLE2_ID: "tasks/table2_near.toml",
          FREE_CAMERA_ID: "tasks/wide.toml"}
+#: The arm ids' physics: 5 ms MuJoCo steps (200 a control iteration) instead of the tasks' 50 ms,
+#: re-mapping the twist every 0.2 s as the tasks do. At 50 ms steps an arm driven at full joint
+#: speed, as random exploration drives it, is not integrated faithfully: joint speeds reach
+#: ~18 rad/s against a pi rad/s command and the joints pass their limits by ~15 deg; at 5 ms
+#: they stay within ~3.7 rad/s and inside the limits (docs/bench/random_actions.md).
+ARM_PHYSICS = ("scene.physics_substeps=200", "scene.remap_substeps=40")
 #: Extra settings per id (the wide task is already the free camera; said again so the id means
 #: the free camera whatever the file becomes).
-EXTRA_OVERRIDES = {TABLE1_ID: ('scene.plant="arm"',), TABLE2_ID: ('scene.plant="arm"',),
+EXTRA_OVERRIDES = {TABLE1_ID: ('scene.plant="arm"', *ARM_PHYSICS),
+                   TABLE2_ID: ('scene.plant="arm"', *ARM_PHYSICS),
                    FREE_CAMERA_ID: ('scene.plant="free"',)}
 DEFAULTS = {"observation": "normalised", "action": "twist", "reward": "dense", "goal": "converge"}
 
@@ -68,4 +76,5 @@ else:
             register(id=_id, entry_point="vsrl.rl.gym_env:ServoGymEnv",
                      max_episode_steps=EPISODE_STEPS[_id], kwargs=preset_kwargs(_id))
 
-__all__ = ["ENV_ID", "FREE_CAMERA_ID", "TABLE1_ID", "TABLE2_ID", "EPISODE_STEPS", "preset_kwargs"]
+__all__ = ["ARM_PHYSICS", "ENV_ID", "FREE_CAMERA_ID", "TABLE1_ID", "TABLE2_ID", "EPISODE_STEPS",
+           "preset_kwargs"]
