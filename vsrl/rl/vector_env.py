@@ -60,6 +60,11 @@ OBSERVATIONS = ("features", "normalised", "grid", "goal")
 BASES = (None, "ibvs")
 
 
+def _clip1(x: np.ndarray) -> np.ndarray:
+    """``np.clip(x, -1, 1)`` (NaN kept) without np.clip's Python wrapper."""
+    return np.minimum(np.maximum(x, -1.0), 1.0)
+
+
 def _choice(name: str, value, allowed: tuple) -> object:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}; got {value!r}")
@@ -115,6 +120,7 @@ class VectorServoEnv(gym.vector.VectorEnv):
         self.servo = BatchServo(cfg, num_envs, source)
         # One past our budget, as ServoGymEnv: the observation that truncates is still measured.
         self.servo.max_iterations = self.max_steps + 1
+        self.servo.eq18 = reward == "eq18"  # Eq 18 is paid by reward "eq18" alone
         self.num_envs = N = self.servo.num_envs
         self.actions = ActionMap.from_config(action, cfg)
         self.single_action_space = self.actions.space
@@ -173,7 +179,7 @@ class VectorServoEnv(gym.vector.VectorEnv):
     def _features(self, uv, vis):
         """``encode_features`` per member: (M, 3n) float32."""
         out = np.zeros(vis.shape + (3,), dtype=np.float32)
-        err = np.clip((uv - self.servo.uv_desired) / self._scale, -1.0, 1.0)
+        err = _clip1((uv - self.servo.uv_desired) / self._scale)
         out[..., :2] = np.where(vis[..., None], err, 0.0)
         out[..., 2] = vis
         return out.reshape(len(vis), -1)
@@ -181,8 +187,8 @@ class VectorServoEnv(gym.vector.VectorEnv):
     def _normalised(self, uv, vis):
         """``encode_normalised`` per member: (M, 5n) float32."""
         out = np.zeros(vis.shape + (5,), dtype=np.float32)
-        err = np.clip((uv - self.servo.uv_desired) / self._scale, -1.0, 1.0)
-        pos = np.clip((uv - self._centre) / self._half, -1.0, 1.0)
+        err = _clip1((uv - self.servo.uv_desired) / self._scale)
+        pos = _clip1((uv - self._centre) / self._half)
         out[..., 0:2] = np.where(vis[..., None], err, 0.0)
         out[..., 2:4] = np.where(vis[..., None], pos, 0.0)
         out[..., 4] = vis

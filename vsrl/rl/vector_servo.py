@@ -194,6 +194,8 @@ class BatchServo:
         #: Whether :attr:`depth` holds the single environment's estimate ("pnp" is not batched).
         self.depth_available = self.depth_mode in ("true", "constant")
         self._reward_cfg = RewardConfig()
+        #: Compute Eq 18 every measurement (``reward``); a user of other rewards may turn it off.
+        self.eq18 = True
         self.noise = BatchPixelNoise(cfg.disturbances.noise_sigma_px, N, n)
         self.start_rngs: list[np.random.Generator] = [None] * N
         for m in range(N):  # as a ServoEnv built from the config: its run.seed's streams
@@ -311,7 +313,7 @@ class BatchServo:
         converged = all_visible & (enorm < self.tolerance_px)
         lost_for = np.where(visible.any(axis=1), 0, self.lost_for[members] + 1)
         status = np.where(converged, CONVERGED, np.where(lost_for >= self.lost_budget, TARGET_LOST, RUNNING))
-        if first:
+        if first or not self.eq18:
             reward = np.full(len(members), np.nan)
         else:
             reward = self._eq18(self.prev_uv[members], self.prev_visible[members], uv, visible)
@@ -338,8 +340,7 @@ class BatchServo:
         tracked feature is visible in both observations (ServoEnv._reward)."""
         i, rc = self.geometry.tracked_index, self._reward_cfg
         both = vis0[:, i] & vis1[:, i]
-        d0 = self._area_distance(*self._cells(uv0[:, i]))
-        d1 = self._area_distance(*self._cells(uv1[:, i]))
+        d0, d1 = np.split(self._area_distance(*self._cells(np.concatenate((uv0[:, i], uv1[:, i])))), 2)
         r = np.where(d1 == 0, rc.inside, np.where(d1 < d0, rc.closer, np.where(d1 > d0, rc.farther, rc.same)))
         return np.where(both, r, np.nan)
 

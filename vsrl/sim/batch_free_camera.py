@@ -15,8 +15,8 @@ For a twist ``xi = dt [v; w]`` with ``theta = |dt w|``, ``W = [dt w]x``:
     A = sin(theta) / theta,  B = (1 - cos(theta)) / theta^2,  C = (theta - sin(theta)) / theta^3
 
 (Rodrigues' formula and SE(3)'s left Jacobian, e.g. Barfoot, *State Estimation for Robotics*,
-Eq 7.86), with ``B = 2 sin^2(theta/2) / theta^2`` (no cancellation) and C's series below
-``theta = 1e-2``. The pose becomes ``(R dR, p + R dp)``. The single plant re-projects its rotation
+Eq 7.86), with ``B = 2 sin^2(theta/2) / theta^2`` (no cancellation) and the three series (to
+theta^4) below ``theta = 1e-2``, where C's closed form cancels. The pose becomes ``(R dR, p + R dp)``. The single plant re-projects its rotation
 on SO(3) through MuJoCo's unit quaternion each iteration; that changes a pose by rounding only
 (~1e-16 per iteration), so it is not repeated here.
 """
@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Below this rotation angle [rad] C is evaluated from its series (the closed form cancels).
+#: Below this rotation angle [rad] A, B and C are evaluated from their series (C's closed form
+#: cancels; the series' next terms are below 1e-20 there).
 _SERIES_BELOW = 1e-2
 
 
@@ -43,13 +44,12 @@ def se3_exp(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     u, w = xi[:, :3], xi[:, 3:]
     theta2 = np.einsum("ij,ij->i", w, w)
     theta = np.sqrt(theta2)
-    A = np.sinc(theta / np.pi)  # sin(theta) / theta, 1 at 0
-    half = np.sinc(theta / (2.0 * np.pi))  # sin(theta/2) / (theta/2)
-    B = 0.5 * half * half  # (1 - cos theta) / theta^2
     small = theta < _SERIES_BELOW
-    safe = np.where(small, 1.0, theta)
-    C = np.where(small, 1.0 / 6.0 - theta2 / 120.0 + theta2 * theta2 / 5040.0,
-                 (safe - np.sin(safe)) / (safe * safe * safe))
+    t = np.where(small, 1.0, theta)  # no 0 / 0; the series take those members
+    sin_t, sin_h = np.sin(t), np.sin(0.5 * t)
+    A = np.where(small, 1.0 - theta2 / 6.0 + theta2 * theta2 / 120.0, sin_t / t)
+    B = np.where(small, 0.5 - theta2 / 24.0 + theta2 * theta2 / 720.0, 2.0 * (sin_h / t) ** 2)
+    C = np.where(small, 1.0 / 6.0 - theta2 / 120.0 + theta2 * theta2 / 5040.0, (t - sin_t) / (t * t * t))
     # dR = I + A W + B (w w^T - theta^2 I)  (W^2 = w w^T - theta^2 I).
     wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
     diag = 1.0 - B * theta2
