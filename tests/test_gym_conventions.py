@@ -204,3 +204,15 @@ def test_random_twists_on_the_ur5_end_in_no_plant_fault_with_the_envelope():
                     break
     finally:
         env.close()
+
+
+def test_random_actions_bench_runs_and_reports():
+    from vsrl.bench.random_actions import report, run_mode
+
+    halt = run_mode("tasks/6_1_1_ideal_qlearning.toml", (), "halt", 2, 20)
+    scale = run_mode("tasks/6_1_1_ideal_qlearning.toml", (), "scale", 2, 20)
+    assert len(halt.statuses) == len(scale.statuses) == 2
+    assert not any(s in PLANT_FAULTS for s in scale.statuses)
+    assert all(1 <= n <= 20 for n in halt.lengths + scale.lengths)
+    text = report([halt, scale], 2, 20, "python -m vsrl.bench random-actions --seeds 2")
+    assert "| `6_1_1_ideal_qlearning` | task's | scale |" in text and "commit" in text
