@@ -101,35 +101,53 @@ def pixel_interaction_matrices(uv: np.ndarray, Z: np.ndarray, intrinsics: Intrin
     return np.stack((row_x, row_y), axis=2).reshape(uv.shape[0], -1, 6)
 
 
-def _cholesky(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _cholesky(A: np.ndarray) -> tuple[list, np.ndarray]:
     """``A = G G^T`` for N symmetric positive semi-definite k x k matrices (N, k, k), over the
-    batch: (G (N, k, k) lower triangular, ok (N,) bool). A member whose pivot falls below
-    ``PIVOT_TOL`` x its largest diagonal entry is not ok (its G is meaningless, but finite)."""
-    N, k = A.shape[0], A.shape[1]
-    scale = np.max(np.diagonal(A, axis1=1, axis2=2), axis=1)
-    G = np.zeros_like(A)
-    ok = np.ones(N, dtype=bool)
+    batch: (G, ok (N,) bool), G lower triangular as a list of rows of (N,) columns (one
+    contiguous array per entry: the k(k+1)/2 entries cost one vector operation each, where
+    strided (N, k, k) slices cost several). A member whose pivot falls below ``PIVOT_TOL`` x its
+    largest diagonal entry is not ok (its G is meaningless, but finite)."""
+    k = A.shape[1]
+    a = [[np.ascontiguousarray(A[:, i, j]) for j in range(i + 1)] for i in range(k)]
+    scale = a[0][0]
+    for i in range(1, k):
+        scale = np.maximum(scale, a[i][i])
+    tol = PIVOT_TOL * scale
+    ok = np.ones(len(A), dtype=bool)
+    G: list = [[None] * (i + 1) for i in range(k)]
     for j in range(k):
-        g = G[:, j, :j]
-        d = A[:, j, j] - np.einsum("ij,ij->i", g, g)
-        bad = ~(d > PIVOT_TOL * scale)
+        d = a[j][j]
+        for m in range(j):
+            d = d - G[j][m] * G[j][m]
+        bad = ~(d > tol)
         ok &= ~bad
         gjj = np.sqrt(np.where(bad, 1.0, d))
-        G[:, j, j] = gjj
-        if j + 1 < k:
-            G[:, j + 1:, j] = (A[:, j + 1:, j] - np.einsum("nik,nk->ni", G[:, j + 1:, :j], g)) / gjj[:, None]
+        G[j][j] = gjj
+        inv = 1.0 / gjj
+        for i in range(j + 1, k):
+            x = a[i][j]
+            for m in range(j):
+                x = x - G[i][m] * G[j][m]
+            G[i][j] = x * inv
     return G, ok
 
 
-def _cholesky_solve(G: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x (N, k) with ``G G^T x = b`` (b (N, k)): forward then back substitution over the batch."""
-    k = b.shape[1]
-    y = np.empty_like(b)
+def _cholesky_solve(G: list, b: list) -> list:
+    """x with ``G G^T x = b`` for the factor of :func:`_cholesky` and b a list of k (N,)
+    columns: forward then back substitution, one vector operation per entry."""
+    k = len(b)
+    y = [None] * k
     for j in range(k):  # G y = b
-        y[:, j] = (b[:, j] - np.einsum("ij,ij->i", G[:, j, :j], y[:, :j])) / G[:, j, j]
-    x = np.empty_like(b)
+        v = b[j]
+        for m in range(j):
+            v = v - G[j][m] * y[m]
+        y[j] = v / G[j][j]
+    x = [None] * k
     for j in range(k - 1, -1, -1):  # G^T x = y
-        x[:, j] = (y[:, j] - np.einsum("ij,ij->i", G[:, j + 1:, j], x[:, j + 1:])) / G[:, j, j]
+        v = y[j]
+        for m in range(j + 1, k):
+            v = v - G[m][j] * x[m]
+        x[j] = v / G[j][j]
     return x
 
 
@@ -140,10 +158,15 @@ def _normal_solve(L: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     back most of the digits squaring the condition number lost. (x (N, k), ok (N,))."""
     Lt = L.transpose(0, 2, 1)
     G, ok = _cholesky(Lt @ L)
-    x = _cholesky_solve(G, np.einsum("nij,nj->ni", Lt, e))
-    r = e - np.einsum("nij,nj->ni", L, x)
-    x = x + _cholesky_solve(G, np.einsum("nij,nj->ni", Lt, r))
-    return x, ok
+    k = L.shape[2]
+
+    def solve(rhs: np.ndarray) -> np.ndarray:  # rhs (N, m) -> (L^T L)^-1 L^T rhs, (N, k)
+        b = (Lt @ rhs[:, :, None])[:, :, 0]
+        return np.stack(_cholesky_solve(G, [b[:, j] for j in range(k)]), axis=1)
+
+    x = solve(e)
+    r = e - (L @ x[:, :, None])[:, :, 0]
+    return x + solve(r), ok
 
 
 def _svd_solve(L: np.ndarray, e: np.ndarray, n_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
