@@ -186,3 +186,124 @@ def test_policy_kind_builds_a_controller_of_the_protocol_and_the_shipped_policy_
     cells = [tuple(map(int, s)) for s in traj["state"]]
     reached = [k for k, c in enumerate(cells) if ep.env.area1.contains(c)]
     assert reached and reached[0] <= 20, cells
+
+
+# -- stopping and resuming (issue 24.5) -------------------------------------------------------
+def _train_cmd(*extra):
+    import sys
+
+    return [sys.executable, "-m", "vsrl.train", *extra]
+
+
+def test_sigint_mid_training_exits_3_with_outputs_and_resume_adds_up(tmp_path):
+    """A run of a million steps (minutes) gets SIGINT once it trains: it must stop within the
+    timeout (an ignored signal fails here), exit 3 and leave a loadable policy, the curves, the
+    episode log and the checkpoint; --resume then carries the counter and the log on."""
+    import signal
+    import subprocess
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_train_cmd("dqn", str(TASK), "--steps", "1000000", "--episode-steps",
+                                       str(EPISODE_STEPS), "--out", str(out), "--quiet",
+                                       *sum((["--set", o] for o in FAST), [])),
+                            cwd=REPO, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()  # printed once the stop handler is installed
+        assert "Ctrl-C" in line, line
+        time.sleep(1.0)  # into the training loop
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 3, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["exit_code"] == 3
+    stopped_at = summary["steps"]
+    assert 0 < stopped_at < 1_000_000
+    desc, net = policies.load(out / "policy.json")
+    assert desc["training"]["status"] == "interrupted" and desc["training"]["steps"] == stopped_at
+    assert (out / "curves.png").stat().st_size > 0 and (out / "logs" / "checkpoint.pt").is_file()
+    before = list(csv.DictReader((out / "episodes.csv").open()))
+    assert all(int(r["step"]) <= stopped_at for r in before)
+    assert "--resume" in err
+
+    code = train.main(["dqn", "--resume", str(out), "--steps", str(stopped_at + 300), "--quiet"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "done" and summary["steps"] == stopped_at + 300
+    assert [s["steps"] for s in summary["segments"]] == [[0, stopped_at], [stopped_at, stopped_at + 300]]
+    after = list(csv.DictReader((out / "episodes.csv").open()))
+    assert after[:len(before)] == before and len(after) > len(before)  # appended, not restarted
+    steps = [int(r["step"]) for r in after]
+    assert steps == sorted(steps) and steps[-1] <= stopped_at + 300 and steps[len(before)] > stopped_at
+    desc, _ = policies.load(out / "policy.json")
+    assert desc["training"]["steps"] == stopped_at + 300 and desc["env"]["max_steps"] == EPISODE_STEPS
+
+
+def test_resume_restores_weights_optimiser_counters_and_replay_buffer(tmp_path):
+    from vsrl.rl import training_stop
+
+    model, env, _, _ = train.train("dqn", TASK, steps=700, seed=0, overrides=FAST, env_kwargs=DQN_ENV,
+                                   episode_steps=EPISODE_STEPS)
+    training_stop.save_checkpoint(model, tmp_path)
+    fresh = train.make_model("dqn", env, 1)
+    facts = training_stop.load_checkpoint(fresh, tmp_path)
+    assert facts["counters"]["num_timesteps"] == fresh.num_timesteps == 700
+    assert fresh._n_updates == model._n_updates > 0
+    for k, v in model.policy.state_dict().items():
+        assert torch.equal(v, fresh.policy.state_dict()[k]), k
+    opt_a, opt_b = model.policy.optimizer.state_dict(), fresh.policy.optimizer.state_dict()
+    assert opt_a["state"].keys() == opt_b["state"].keys() and opt_a["state"]
+    assert all(torch.equal(opt_a["state"][k]["exp_avg"], opt_b["state"][k]["exp_avg"]) for k in opt_a["state"])
+    np.testing.assert_array_equal(fresh.replay_buffer.observations, model.replay_buffer.observations)
+    assert fresh.replay_buffer.pos == model.replay_buffer.pos
+    # A checkpoint of another algorithm, or a damaged one, names its file.
+    with pytest.raises(training_stop.CheckpointError, match="checkpoint.json"):
+        training_stop.load_checkpoint(train.make_model("ppo", ServoGymEnv_twist(), 0), tmp_path)
+    (tmp_path / "checkpoint.pt").write_bytes(b"garbage")
+    with pytest.raises(training_stop.CheckpointError, match="checkpoint.pt"):
+        training_stop.load_checkpoint(train.make_model("dqn", env, 0), tmp_path)
+    env.close()
+
+
+def ServoGymEnv_twist():
+    from vsrl.rl.gym_env import ServoGymEnv
+
+    return ServoGymEnv(TASK, FAST, observation="features", action="twist", reward="dense", max_steps=50)
+
+
+def test_a_requested_stop_ends_learn_at_once():
+    from vsrl.rl.training_stop import GracefulStop
+
+    stop = GracefulStop()
+    stop.request()
+    model, env, _, _ = train.train("dqn", TASK, steps=50_000, seed=0, overrides=FAST, env_kwargs=DQN_ENV,
+                                   episode_steps=EPISODE_STEPS, stop=stop)
+    env.close()
+    assert model.num_timesteps == 1  # SB3 asks the callbacks after each environment step
+
+
+def test_graceful_stop_first_signal_requests_the_second_aborts():
+    import os
+    import signal
+    import threading
+
+    from vsrl.rl.training_stop import GracefulStop
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signal handlers need the main thread")
+    before = signal.getsignal(signal.SIGTERM)
+    with GracefulStop() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)  # the handler runs between bytecodes of the main thread
+        assert stop.requested and stop.signal == "SIGTERM"
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_resume_of_a_folder_without_a_run_exits_2_naming_it(tmp_path, capsys):
+    assert train.main(["dqn", "--resume", str(tmp_path), "--quiet"]) == 2
+    assert str(tmp_path) in capsys.readouterr().err
