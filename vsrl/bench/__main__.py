@@ -1,7 +1,7 @@
-"""`python -m vsrl.bench loop|learning|timebase|micro|controllers|render|peers|random-actions
+"""`python -m vsrl.bench loop|learning|timebase|micro|controllers|render|peers|random-actions|vector
 [options]`; see `vsrl.bench.loop`, `vsrl.bench.learning`, `vsrl.bench.timebase`, `vsrl.bench.micro`,
-`vsrl.experiments.controller_bench`, `vsrl.bench.render`, `vsrl.bench.peers` and
-`vsrl.bench.random_actions`."""
+`vsrl.experiments.controller_bench`, `vsrl.bench.render`, `vsrl.bench.peers`,
+`vsrl.bench.random_actions` and `vsrl.bench.vector`."""
 
 from __future__ import annotations
 
@@ -72,6 +72,10 @@ def main(argv=None) -> int:
         from .random_actions import main as random_actions_main
 
         return random_actions_main(argv[1:])
+    if argv[:1] == ["vector"]:
+        from .vector import main as vector_main
+
+        return vector_main(argv[1:])
     args = parse_args(argv)
     if args.which == "timebase":
         from .timebase import format_reports, run_timebase_benchmark

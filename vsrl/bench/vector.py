@@ -16,8 +16,9 @@ and the BLAS/OpenMP pools to one thread):
    of the starts (``--check``) are also run through ``ServoEnv`` + the registry's IBVS with
    ``run_episode``, and must end the same way after the same number of iterations.
 
-``--out FILE`` writes the markdown report (date, machine, commit, command) and the figure beside
-it (FILE with suffix .png).
+``--map-set KEY=VALUE`` (repeatable) adds a second map on the task with those overrides (e.g. a
+wider shell). ``--out FILE`` writes the markdown report (date, machine, commit, command) and the
+figures beside it (FILE's stem + ``_map1.png``, ``_map2.png``).
 """
 
 from __future__ import annotations
@@ -120,6 +121,8 @@ def vector_throughput(overrides, num_envs: int, steps: int, max_steps: int,
 
 @dataclass
 class SuccessMap:
+    overrides: list
+    shell: object  # the StartShell drawn from
     starts: int
     seconds: float
     status: np.ndarray
@@ -152,12 +155,12 @@ def _shell_coordinates(start_oMc: np.ndarray, desired_oMc: np.ndarray, center: n
     return d, elevation, roll
 
 
-def ibvs_success_map(n_starts: int, n_check: int, solver: str = "normal") -> SuccessMap:
+def ibvs_success_map(n_starts: int, n_check: int, overrides=(), solver: str = "normal") -> SuccessMap:
     from vsrl.control.batch_ibvs import BatchIBVS
     from vsrl.rl.gym_env import load_task
     from vsrl.rl.vector_servo import BatchServo, run_controller
 
-    cfg, source = load_task(TASK, ['run.rerun="off"'])
+    cfg, source = load_task(TASK, [*overrides, 'run.rerun="off"'])
     seeds = list(range(1, n_starts + 1))
     t0 = time.perf_counter()
     servo = BatchServo(cfg, n_starts, source)
@@ -166,7 +169,7 @@ def ibvs_success_map(n_starts: int, n_check: int, solver: str = "normal") -> Suc
     res = run_controller(servo, lambda s, m: ibvs.compute(s.uv[m], s.visible[m], s.depth[m]), seeds=seeds)
     seconds = time.perf_counter() - t0
     d, elev, roll = _shell_coordinates(res.start_oMc, geometry.desired_oMc, geometry.points_o.mean(axis=0))
-    out = SuccessMap(n_starts, seconds, res.status, res.iterations, d, elev, roll, int(res.steps.sum()))
+    out = SuccessMap(list(overrides), cfg.start.shape, n_starts, seconds, res.status, res.iterations, d, elev, roll, int(res.steps.sum()))
     if n_check:
         from vsrl.servo import registry
         from vsrl.servo.env import ServoEnv
@@ -205,17 +208,21 @@ def plot_success_map(m: SuccessMap, path: Path) -> None:
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
 
-    rate(axes[0], m.distance, np.linspace(0.4, 0.8, 9), "start distance to target centre [m]")
-    rate(axes[1], m.elevation_deg, np.linspace(0, 30, 7), "elevation off the desired axis [deg]")
-    rate(axes[2], m.roll_deg, np.linspace(-45, 45, 10), "roll about the optical axis [deg]")
-    H, xe, ye = np.histogram2d(m.distance, np.abs(m.roll_deg), bins=(8, 9), range=((0.4, 0.8), (0, 45)))
+    sh = m.shell
+    rate(axes[0], m.distance, np.linspace(*sh.distance_m, 9), "start distance to target centre [m]")
+    rate(axes[1], m.elevation_deg, np.linspace(*sh.elevation_deg, 7), "elevation off the desired axis [deg]")
+    roll = np.linspace(sh.roll_deg[0] - sh.tilt_deg, sh.roll_deg[1] + sh.tilt_deg, 13)
+    rate(axes[2], m.roll_deg, roll, "roll about the optical axis [deg]")
+    top = max(abs(sh.roll_deg[0]), abs(sh.roll_deg[1])) + sh.tilt_deg
+    H, xe, ye = np.histogram2d(m.distance, np.abs(m.roll_deg), bins=(8, 9), range=(sh.distance_m, (0, top)))
     K, _, _ = np.histogram2d(m.distance[ok], np.abs(m.roll_deg[ok]), bins=(xe, ye))
     im = axes[3].pcolormesh(xe, ye, (K / np.maximum(H, 1)).T, vmin=0, vmax=1, cmap="viridis")
     axes[3].set_xlabel("start distance [m]")
     axes[3].set_ylabel("|roll| [deg]")
     fig.colorbar(im, ax=axes[3], label="converged")
-    fig.suptitle(f"Batched IBVS from {m.starts} wide starts (tasks/wide.toml): "
-                 f"{int(ok.sum())} converged ({100 * ok.mean():.1f} %)")
+    what = f" with {', '.join(m.overrides)}" if m.overrides else ""
+    fig.suptitle(f"Batched IBVS from {m.starts} starts of tasks/wide.toml{what}: "
+                 f"{int(ok.sum())} converged ({100 * ok.mean():.1f} %)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -223,8 +230,8 @@ def plot_success_map(m: SuccessMap, path: Path) -> None:
 
 # -- report ----------------------------------------------------------------------------------
 
-def report(rows: list[Throughput], m: SuccessMap | None, command: str, pinning: str,
-           figure: str | None, noise: float, max_steps: int) -> str:
+def report(rows: list[Throughput], maps: list, command: str, pinning: str,
+           figures: list, noise: float, max_steps: int) -> str:
     import datetime
     import platform
 
@@ -254,42 +261,52 @@ def report(rows: list[Throughput], m: SuccessMap | None, command: str, pinning: 
     for r in rows:
         lines.append(f"| {r.label} | {r.num_envs} | {r.steps} | {r.episodes} | "
                      f"{r.env_steps_per_s:,.0f} | {r.env_steps_per_s / single.env_steps_per_s:.1f}x |")
-    if m is not None:
+    for m, figure in zip(maps, figures):
         ok = m.status == "converged"
         it = m.iterations[ok]
+        sh = m.shell
+        title = "the task's shell" if not m.overrides else ", ".join(f"`{o}`" for o in m.overrides)
         lines += [
             "",
-            "## IBVS success map over wide starts",
+            f"## IBVS success map over wide starts: {title}",
             "",
-            f"{m.starts} starts: seeds 1..{m.starts} of `{TASK}`'s shell (distance 0.4-0.8 m, "
-            "elevation 0-30 deg, any azimuth, roll +-45 deg, tilt 5 deg; every point 10 px inside "
-            "the image), IBVS with the task's settings (lam 0.1, interaction \"current\", true "
-            "depths, tolerance 1 px, budget 300 iterations), batched "
-            "(`vsrl.control.batch_ibvs`, solver \"normal\") and run to each episode's end "
-            "(`vsrl.rl.vector_servo.run_controller`, the endings of `run_episode`).",
+            f"{m.starts} starts: seeds 1..{m.starts} of `{TASK}`'s shell"
+            f"{' with ' + title if m.overrides else ''} (distance {sh.distance_m[0]:g}-{sh.distance_m[1]:g} m, "
+            f"elevation {sh.elevation_deg[0]:g}-{sh.elevation_deg[1]:g} deg, azimuth "
+            f"{sh.azimuth_deg[0]:g}-{sh.azimuth_deg[1]:g} deg, roll {sh.roll_deg[0]:g}-{sh.roll_deg[1]:g} "
+            f"deg, tilt {sh.tilt_deg:g} deg; every point 10 px inside the image), IBVS with the "
+            "task's settings (lam 0.1, interaction \"current\", true depths, tolerance 1 px, "
+            "budget 300 iterations), batched (`vsrl.control.batch_ibvs`, solver \"normal\") and "
+            "run to each episode's end (`vsrl.rl.vector_servo.run_controller`, the endings of "
+            "`run_episode`).",
             "",
             f"- wall time: **{m.seconds:.1f} s** (batch built, starts drawn, every episode to its "
             f"end; {m.env_steps:,} env-steps, {m.env_steps / m.seconds:,.0f} env-steps/s with IBVS)",
-            f"- statuses: " + ", ".join(f"{k} {v}" for k, v in m.counts().items()),
-            f"- converged: {int(ok.sum())} / {m.starts} ({100 * ok.mean():.1f} %), iterations "
-            f"median {np.median(it):.0f}, 5-95 % [{np.percentile(it, 5):.0f}, {np.percentile(it, 95):.0f}]"
+            "- statuses: " + ", ".join(f"{k} {v}" for k, v in m.counts().items()),
+            (f"- converged: {int(ok.sum())} / {m.starts} ({100 * ok.mean():.2f} %), iterations "
+             f"median {np.median(it):.0f}, 5-95 % [{np.percentile(it, 5):.0f}, {np.percentile(it, 95):.0f}]")
             if ok.any() else "- converged: 0",
         ]
+        failed = ~ok
+        if failed.any():
+            lines.append(f"- the {int(failed.sum())} not converged: |roll| median "
+                         f"{np.median(np.abs(m.roll_deg[failed])):.0f} deg (all starts: "
+                         f"{np.median(np.abs(m.roll_deg)):.0f}), distance median "
+                         f"{np.median(m.distance[failed]):.2f} m, elevation median "
+                         f"{np.median(m.elevation_deg[failed]):.0f} deg")
         if m.check:
             same = sum(a[1] == a[3] and a[2] == a[4] for a in m.check)
             lines += [
                 f"- cross-check: {len(m.check)} of the starts (evenly spread seeds) run through "
                 f"`ServoEnv` + the registry's IBVS (`run_episode`): {same} / {len(m.check)} end "
-                f"with the same status after the same number of iterations; one single episode "
-                f"took {m.single_episode_s:.2f} s, so the {m.starts} starts would take "
+                f"with the same status after the same number of iterations; a single episode "
+                f"took {m.single_episode_s:.2f} s there, so the {m.starts} starts would take "
                 f"~{m.single_episode_s * m.starts / 60:.0f} min one by one.",
             ]
         if figure:
-            lines += ["", f"![success map]({figure})", ""]
-        lines += [
-            "Success rate per bin of the start's distance, elevation and roll (read back from the "
-            "drawn pose; the roll up to the 5 deg tilts), and over distance x |roll|.",
-        ]
+            lines += ["", f"![success map]({figure})", "",
+                      "Success rate per bin of the start's distance, elevation and roll (read back "
+                      "from the drawn pose; the roll up to the tilts), and over distance x |roll|."]
     return "\n".join(lines) + "\n"
 
 
@@ -304,6 +321,8 @@ def main(argv=None) -> int:
     p.add_argument("--noise", type=float, default=5.0, help="pixel noise sigma [px]")
     p.add_argument("--starts", type=int, default=10_000, help="IBVS success map starts (0: skip)")
     p.add_argument("--check", type=int, default=20, help="starts cross-checked on ServoEnv")
+    p.add_argument("--map-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a second success map with these overrides of tasks/wide.toml")
     p.add_argument("--out", type=Path, help="markdown report (and FILE.png)")
     args = p.parse_args(argv)
     pinning = pin_one_core()
@@ -317,18 +336,22 @@ def main(argv=None) -> int:
     big = max(args.sizes)
     rows.append(vector_throughput(overrides, big, max(50, args.env_steps // big), args.max_steps, base="ibvs"))
     print(f"{rows[-1].label} N={big}: {rows[-1].env_steps_per_s:,.0f} env-steps/s", flush=True)
-    m = None
-    figure = None
-    if args.starts:
-        m = ibvs_success_map(args.starts, args.check)
-        print(f"IBVS success map: {m.starts} starts in {m.seconds:.1f} s: {m.counts()}", flush=True)
+    maps, figures = [], []
+    variants = [[]] + ([args.map_set] if args.map_set else [])
+    for i, overrides_map in enumerate(variants if args.starts else []):
+        m = ibvs_success_map(args.starts, args.check, overrides_map)
+        maps.append(m)
+        print(f"IBVS success map {overrides_map}: {m.starts} starts in {m.seconds:.1f} s: {m.counts()}",
+              flush=True)
+        figure = None
         if args.out:
             args.out.parent.mkdir(parents=True, exist_ok=True)
-            png = args.out.with_suffix(".png")
+            png = args.out.with_name(f"{args.out.stem}_map{i + 1}.png")
             plot_success_map(m, png)
             figure = png.name
+        figures.append(figure)
     command = "python -m vsrl.bench vector " + " ".join(sys.argv[2:] if argv is None else argv)
-    text = report(rows, m, command.strip(), pinning, figure, args.noise, args.max_steps)
+    text = report(rows, maps, command.strip(), pinning, figures, args.noise, args.max_steps)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text)
