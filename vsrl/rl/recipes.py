@@ -15,7 +15,9 @@ Recipes (:data:`RECIPES`):
 * ``residual``: PPO on a correction of the ViSP-style adaptive IBVS of the controller bench
   (lambda 0.04 near the goal, 0.008 far; IBVS only with all four points in view, the centring
   fallback before), bounded to 1 cm/s and 2 deg/s per axis, fading out within 60-20 px of s*;
-* ``gain``: PPO on IBVS's per-iteration gain, log-uniform in [0.005, 0.1], same fallback;
+* ``gain``: PPO on IBVS's per-iteration gain, log-uniform in [0.005, 0.04] (up to the adaptive
+  gain's lambda_0: the 0.1 of a first version, fine on the free camera, made the UR5 halt at a
+  singularity or joint limit within 1-8 iterations from every bench start), same fallback;
 * ``end_to_end``: PPO on the twist itself (5 cm/s, 10 deg/s per axis), success only when
   still, gamma 0.9.
 """
@@ -70,7 +72,7 @@ RECIPES: dict[str, Recipe] = {
     "residual": Recipe({"kind": "residual", "ibvs": ADAPTIVE_IBVS, "residual": FALLBACK},
                        steps=200_000, hyperparameters=_ppo(0.95, -1.6)),
     "gain": Recipe({"kind": "gain", "ibvs": ADAPTIVE_IBVS, "residual": FALLBACK,
-                    "lam_range": [0.005, 0.1]}, steps=100_000, hyperparameters=_ppo(0.95, -0.5)),
+                    "lam_range": [0.005, 0.04]}, steps=100_000, hyperparameters=_ppo(0.95, -0.5)),
     "end_to_end": Recipe({"kind": "end_to_end", "bounds": [0.05] * 3 + [math.radians(10.0)] * 3},
                          steps=300_000, hyperparameters=_ppo(0.9, -0.5)),
 }
