@@ -60,6 +60,17 @@ CONTROLLERS: dict[str, list[str]] = {
     "hybrid_sarsa": ['controller.kind="hybrid"', 'rl.algorithm="sarsa"'],
 }
 
+#: The shipped learned controllers (issue 24.4, docs/learned_controllers.md): name -> policy
+#: file, benched as `--policy NAME=PATH` would (left out and listed while a file is missing).
+#: residual_base is the residual's ablation: its base (adaptive IBVS on all four points, the
+#: centring rotation before) with a zero correction.
+POLICIES: dict[str, str] = {
+    "residual_base": "policies/residual_base.json",
+    "residual_ibvs": "policies/residual_ibvs.json",
+    "gain_ibvs": "policies/gain_ibvs.json",
+    "end_to_end": "policies/end_to_end.json",
+}
+
 #: Section 6's starts (paper frame o): position [m], roll/pitch/yaw [deg].
 STARTS = {"table1": ((0.688, -0.7, -0.5), (5.0, -5.0, 5.0)),
           "table2": ((0.6, -0.41, -0.5), (5.0, 40.0, -5.0))}
@@ -137,6 +148,7 @@ def available_controllers(policies: dict[str, str], only: list[str] | None = Non
 
     chosen, skipped = {}, []
     table = dict(CONTROLLERS)
+    policies = {**POLICIES, **policies}
     for name, path in policies.items():
         table[name] = ['controller.kind="policy"', override("controller.policy", str(path))]
     for name, ov in table.items():
