@@ -123,6 +123,7 @@ def vector_throughput(overrides, num_envs: int, steps: int, max_steps: int,
 class SuccessMap:
     overrides: list
     shell: object  # the StartShell drawn from
+    settings: str  # the IBVS and episode settings, for the report
     starts: int
     seconds: float
     status: np.ndarray
@@ -169,7 +170,12 @@ def ibvs_success_map(n_starts: int, n_check: int, overrides=(), solver: str = "n
     res = run_controller(servo, lambda s, m: ibvs.compute(s.uv[m], s.visible[m], s.depth[m]), seeds=seeds)
     seconds = time.perf_counter() - t0
     d, elev, roll = _shell_coordinates(res.start_oMc, geometry.desired_oMc, geometry.points_o.mean(axis=0))
-    out = SuccessMap(list(overrides), cfg.start.shape, n_starts, seconds, res.status, res.iterations, d, elev, roll, int(res.steps.sum()))
+    ib = cfg.ibvs
+    gain = f"lam {ib.lam:g}" if ib.adaptive is None else f"adaptive gain {ib.adaptive}"
+    settings = (f"{gain}, interaction \"{ib.interaction}\", depth \"{cfg.depth.mode}\" x "
+                f"{cfg.depth.factor:g}, noise {cfg.disturbances.noise_sigma_px:g} px, tolerance "
+                f"{cfg.controller.tolerance_px:g} px, budget {cfg.controller.max_iterations} iterations")
+    out = SuccessMap(list(overrides), cfg.start.shape, settings, n_starts, seconds, res.status, res.iterations, d, elev, roll, int(res.steps.sum()))
     if n_check:
         from vsrl.servo import registry
         from vsrl.servo.env import ServoEnv
@@ -274,9 +280,8 @@ def report(rows: list[Throughput], maps: list, command: str, pinning: str,
             f"{' with ' + title if m.overrides else ''} (distance {sh.distance_m[0]:g}-{sh.distance_m[1]:g} m, "
             f"elevation {sh.elevation_deg[0]:g}-{sh.elevation_deg[1]:g} deg, azimuth "
             f"{sh.azimuth_deg[0]:g}-{sh.azimuth_deg[1]:g} deg, roll {sh.roll_deg[0]:g}-{sh.roll_deg[1]:g} "
-            f"deg, tilt {sh.tilt_deg:g} deg; every point 10 px inside the image), IBVS with the "
-            "task's settings (lam 0.1, interaction \"current\", true depths, tolerance 1 px, "
-            "budget 300 iterations), batched (`vsrl.control.batch_ibvs`, solver \"normal\") and "
+            f"deg, tilt {sh.tilt_deg:g} deg; every point inside the image by the task's margin), "
+            f"IBVS ({m.settings}), batched (`vsrl.control.batch_ibvs`, solver \"normal\") and "
             "run to each episode's end (`vsrl.rl.vector_servo.run_controller`, the endings of "
             "`run_episode`).",
             "",
@@ -314,7 +319,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m vsrl.bench vector", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
-    p.add_argument("--env-steps", type=int, default=100_000,
+    p.add_argument("--env-steps", type=int, default=200_000,
                    help="env-steps timed per vector size (at least 50 vector steps)")
     p.add_argument("--single-steps", type=int, default=2000)
     p.add_argument("--max-steps", type=int, default=60)

@@ -380,3 +380,4 @@ class VectorServoEnv(gym.vector.VectorEnv):
 
     def close(self, **kwargs):
         """Nothing to release: the batch holds numpy arrays only."""
+        self.closed = True
