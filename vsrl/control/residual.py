@@ -13,7 +13,9 @@ residual is off, so IBVS's own convergence to the 1 px tolerance is untouched (a
 constant correction would otherwise hold the error at a steady offset: IBVS removes only
 ``lambda`` of the error per iteration). When IBVS has no command (fewer than ``min_points``
 points in view, or a rank-deficient L) the base is the *fallback*: a rotation that turns the
-camera toward the visible points' centroid (``centring_twist``), or nothing ("hold").
+camera toward the visible points' centroid (``centring_twist``, "centre"), nothing ("hold"),
+or a zero base on which the policy's correction alone acts, with its own bound
+``fallback_max_angular`` on the rotation ("policy": the policy learns the fallback too).
 
 A zero action gives IBVS's own output object, bit for bit (tests/test_learned_controllers.py).
 
@@ -36,7 +38,7 @@ from vsrl.util import checks as _checks
 from .ibvs import IBVS, saturate
 from .observation import ControlInfo, ControlOutput, ServoObservation
 
-FALLBACKS = ("centre", "hold")
+FALLBACKS = ("centre", "hold", "policy")
 
 
 @dataclass(frozen=True)
@@ -49,9 +51,11 @@ class ResidualSettings:
         fade_px: (low, high) [px]: the residual's weight is 0 for an error norm |e| <= low,
             1 for |e| >= high (and whenever a point is out of view), linear between.
         fallback: the base twist when IBVS has no command: "centre" (turn toward the visible
-            points) or "hold" (zero).
+            points), "hold" (zero) or "policy" (zero, the correction alone acting).
         centre_gain: the centring rotation's gain per iteration, in (0, 1]: the fraction of
             the visible centroid's angular offset from the optical axis turned per iteration.
+        fallback_max_angular: with fallback "policy", the bound of the correction's rotation
+            per axis [rad/s] while IBVS has no command (its translation keeps max_linear).
     """
 
     max_linear: float = 0.02
@@ -59,6 +63,7 @@ class ResidualSettings:
     fade_px: tuple[float, float] = (10.0, 40.0)
     fallback: str = "centre"
     centre_gain: float = 0.1
+    fallback_max_angular: float = math.radians(5.0)
 
     def __post_init__(self) -> None:
         _checks.non_negative("max_linear", self.max_linear)
@@ -70,20 +75,28 @@ class ResidualSettings:
         _checks.choice("fallback", self.fallback, FALLBACKS)
         if not 0.0 < _checks.real("centre_gain", self.centre_gain) <= 1.0:
             raise _checks.SettingError("centre_gain", self.centre_gain, "must be in (0, 1]")
+        _checks.non_negative("fallback_max_angular", self.fallback_max_angular)
 
     @property
     def bounds(self) -> np.ndarray:
         """(6,) the correction per unit action: max_linear x 3 [m/s], max_angular x 3 [rad/s]."""
         return np.array([self.max_linear] * 3 + [self.max_angular] * 3)
 
+    @property
+    def fallback_bounds(self) -> np.ndarray:
+        """(6,) the correction per unit action while the "policy" fallback drives."""
+        return np.array([self.max_linear] * 3 + [self.fallback_max_angular] * 3)
+
     def describe(self) -> dict:
         return {"max_linear": self.max_linear, "max_angular_deg": math.degrees(self.max_angular),
-                "fade_px": list(self.fade_px), "fallback": self.fallback, "centre_gain": self.centre_gain}
+                "fade_px": list(self.fade_px), "fallback": self.fallback, "centre_gain": self.centre_gain,
+                "fallback_max_angular_deg": math.degrees(self.fallback_max_angular)}
 
     @classmethod
     def from_description(cls, d: dict) -> "ResidualSettings":
         return cls(float(d["max_linear"]), math.radians(float(d["max_angular_deg"])),
-                   tuple(d["fade_px"]), str(d["fallback"]), float(d["centre_gain"]))
+                   tuple(d["fade_px"]), str(d["fallback"]), float(d["centre_gain"]),
+                   math.radians(float(d.get("fallback_max_angular_deg", 5.0))))
 
 
 def fade(obs: ServoObservation, uv_desired: np.ndarray, fade_px: tuple[float, float]) -> float:
@@ -128,6 +141,11 @@ class _Fallback:
         """IBVS's output if it has a command, else the fallback's (valid if it moves)."""
         if out.valid or self.settings.fallback == "hold":
             return out
+        if self.settings.fallback == "policy":
+            if not obs.visible.any():
+                return out
+            return ControlOutput(np.zeros(6), True, "policy fallback: " + out.reason,
+                                 dataclasses.replace(out.info, controller="fallback"))
         cfg = self.ibvs.config
         twist = centring_twist(obs, self.ibvs.intrinsics, self.settings.centre_gain, cfg.dt, cfg.max_angular)
         if twist is None:
@@ -178,7 +196,8 @@ class ResidualIBVS(_Fallback):
         a = np.clip(np.asarray(action, dtype=float).reshape(6), -1.0, 1.0)
         if not base.valid or weight == 0.0 or not a.any():
             return base
-        correction = weight * self.settings.bounds * a
+        bounds = self.settings.fallback_bounds if base.info.controller == "fallback" else self.settings.bounds
+        correction = weight * bounds * a
         if self.ibvs.config.translation_only:
             correction[3:] = 0.0
         cfg = self.ibvs.config
@@ -205,6 +224,8 @@ class GainIBVS(_Fallback):
                  policy: Callable[[np.ndarray], np.ndarray] | None = None,
                  encode: Callable[[ServoObservation], np.ndarray] | None = None):
         super().__init__(ibvs, settings)
+        if settings.fallback == "policy":
+            raise _checks.SettingError("fallback", settings.fallback, "a gain policy has no twist to fall back on")
         lo, hi = (float(x) for x in lam_range)
         if not 0.0 < lo < hi <= 1.0:
             raise _checks.SettingError("lam_range", lam_range, "must be (low, high) with 0 < low < high <= 1")

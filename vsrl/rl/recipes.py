@@ -15,6 +15,8 @@ Recipes (:data:`RECIPES`):
 * ``residual``: PPO on a correction of the ViSP-style adaptive IBVS of the controller bench
   (lambda 0.04 near the goal, 0.008 far; IBVS only with all four points in view, the centring
   fallback before), bounded to 1 cm/s and 2 deg/s per axis, fading out within 60-20 px of s*;
+* ``residual_learned_fallback``: the same, but while IBVS has no command the correction alone
+  drives (rotation up to 5 deg/s per axis): the policy learns to bring the points into view;
 * ``gain``: PPO on IBVS's per-iteration gain, log-uniform in [0.005, 0.04] (up to the adaptive
   gain's lambda_0: the 0.1 of a first version, fine on the free camera, made the UR5 halt at a
   singularity or joint limit within 1-8 iterations from every bench start), same fallback;
@@ -71,6 +73,10 @@ def _ppo(gamma: float, log_std: float, **kw) -> dict:
 RECIPES: dict[str, Recipe] = {
     "residual": Recipe({"kind": "residual", "ibvs": ADAPTIVE_IBVS, "residual": FALLBACK},
                        steps=200_000, hyperparameters=_ppo(0.95, -1.6)),
+    "residual_learned_fallback": Recipe(
+        {"kind": "residual", "ibvs": ADAPTIVE_IBVS,
+         "residual": dict(FALLBACK, fallback="policy", fallback_max_angular_deg=5.0)},
+        steps=200_000, hyperparameters=_ppo(0.95, -1.0)),
     "gain": Recipe({"kind": "gain", "ibvs": ADAPTIVE_IBVS, "residual": FALLBACK,
                     "lam_range": [0.005, 0.04]}, steps=100_000, hyperparameters=_ppo(0.95, -0.5)),
     "end_to_end": Recipe({"kind": "end_to_end", "bounds": [0.05] * 3 + [math.radians(10.0)] * 3},
