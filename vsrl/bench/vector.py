@@ -267,6 +267,10 @@ def report(rows: list[Throughput], maps: list, command: str, pinning: str,
     for r in rows:
         lines.append(f"| {r.label} | {r.num_envs} | {r.steps} | {r.episodes} | "
                      f"{r.env_steps_per_s:,.0f} | {r.env_steps_per_s / single.env_steps_per_s:.1f}x |")
+    lines += ["", "At N = 1 the batch pays its few hundred numpy calls per step on one-element arrays, "
+              "where the single environment runs scalar Python: it is built for N of tens to "
+              "thousands. The IBVS base row is residual control (`base=\"ibvs\"`): batched Eq 5 "
+              "inside every step."]
     for m, figure in zip(maps, figures):
         ok = m.status == "converged"
         it = m.iterations[ok]

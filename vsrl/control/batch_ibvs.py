@@ -20,8 +20,8 @@ singular values of ``L`` nor ``L^+ e``, so every member keeps the stacked shape 
 ``L^+ e``: two solvers.
 
 * ``"normal"`` (default): for ``L`` of full column rank, ``L^+ e = (L^T L)^-1 L^T e``, solved by a
-  Cholesky factorisation of the 6 x 6 ``L^T L`` written out over the batch (a few dozen numpy
-  operations on (N,) columns, ~25x cheaper than N LAPACK SVDs). ``L`` counts as rank-deficient
+  Cholesky factorisation of the 6 x 6 ``L^T L`` written out over the batch (a few hundred numpy
+  operations on (N,) columns: ~1.4 us per member at N = 1024, against ~16 us for N LAPACK SVDs). ``L`` counts as rank-deficient
   when a Cholesky pivot falls below ``1e-13`` times the largest diagonal entry of ``L^T L``
   (condition numbers of ``L`` beyond ~3e6), where the single controller's SVD would still return a
   (huge, then saturated) twist up to ~5e14. Squaring the condition number costs digits; one step
@@ -29,7 +29,7 @@ singular values of ``L`` nor ``L^+ e``, so every member keeps the stacked shape 
   60-iteration trajectories with the single controller's to 1e-9).
 * ``"svd"``: ``np.linalg.svd`` on the stacked matrices, numpy's rank rule and pseudo-inverse cutoff
   as ``IBVS.compute`` (``vsrl.util.small_linalg``): the single controller's numbers near
-  singular configurations too, at ~12 us per member.
+  singular configurations too, at ~16 us per member.
 
 Shapes: N members, n points. Pixels [px], depths [m], twists [m/s, rad/s] in the optical frame.
 """
