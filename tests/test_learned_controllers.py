@@ -113,13 +113,13 @@ def trained(tmp_path_factory):
     output folder."""
     import torch
 
-    from vsrl.rl import recipes
+    from vsrl.rl import recipes, training
 
     torch.set_num_threads(1)
     out = {}
-    for name in recipes.RECIPES:
+    for name in ("residual", "gain", "end_to_end"):  # residual_learned_fallback: residual's code
         folder = tmp_path_factory.mktemp(name)
-        assert recipes.main(["--recipe", name, "--steps", "256", "--envs", "1", "--episode-steps", "40", "--out", str(folder),
+        assert training.main(["--recipe", name, "--steps", "256", "--envs", "1", "--episode-steps", "40", "--out", str(folder),
                              "--quiet"]) == 0
         out[name] = folder
     return out
@@ -137,7 +137,7 @@ def test_each_recipe_trains_saves_and_runs_in_vsrl_run(trained, name, make_episo
         assert (folder / f).is_file()
     desc, net = load(folder / "policy.json")
     assert desc["controller"]["kind"] == name and desc["training"]["steps"] >= 256
-    assert desc["training"]["command"].startswith("python -m vsrl.rl.recipes --recipe " + name)
+    assert desc["training"]["command"].startswith("vsrl train --recipe " + name)
     ep = make_episode('controller.kind="policy"', f'controller.policy="{folder / "policy.json"}"',
                       'features.source="exact"', 'scene.plant="free"', "controller.max_iterations=20",
                       task="6_1_1_ideal_qlearning")

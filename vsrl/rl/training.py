@@ -29,6 +29,9 @@ counter, episodes.csv and the curves carry on from where they stopped.
 
 Exit codes as ``vsrl.run``: 0 done, 3 interrupted, 2 bad input (message names the file, key and
 value, e.g. a run folder without a checkpoint), 1 unexpected error.
+
+`vsrl train --recipe NAME [...]` trains a learned controller of issue 24.4 instead (residual on
+IBVS, IBVS gain, end-to-end; its options and outputs: ``vsrl.rl.recipes``).
 """
 
 from __future__ import annotations
@@ -237,6 +240,11 @@ def evaluate(model, env, episodes: int = 1) -> list[dict]:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a == "--recipe" or a.startswith("--recipe=") for a in argv):
+        # The learned controllers' recipes (issue 24.4): their own options (vsrl.rl.recipes).
+        from vsrl.rl import recipes
+
+        return recipes.main(argv, prog="vsrl train")
     args = parse_args(argv)
     args.argv = argv
     try:
