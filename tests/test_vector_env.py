@@ -118,11 +118,13 @@ def _single_rollout(env: ServoGymEnv, seed: int, actions: np.ndarray, mode: Auto
 
 
 def _compare_random(task, overrides, n_envs, steps, *, observation, reward, mode, seed=100,
-                    max_steps=12, members=None):
-    kw = dict(observation=observation, action="twist", reward=reward, max_steps=max_steps)
+                    max_steps=12, members=None, action="twist", goal="converge", statuses=None):
+    kw = dict(observation=observation, action=action, reward=reward, max_steps=max_steps, goal=goal)
     venv = VectorServoEnv(task, n_envs, overrides, autoreset_mode=mode, **kw)
     single = ServoGymEnv(task, overrides, **kw)
-    actions = np.random.default_rng(7).uniform(-1, 1, size=(steps, n_envs, 6)).astype(np.float32)
+    rng = np.random.default_rng(7)
+    actions = (rng.integers(0, 4, size=(steps, n_envs)) if action == "discrete"
+               else rng.uniform(-1, 1, size=(steps, n_envs, 6)).astype(np.float32))
     obs, _ = venv.reset(seed=seed)
     rows = [(obs, np.zeros(n_envs), np.zeros(n_envs, bool), np.zeros(n_envs, bool),
              venv.camera_pose, venv.servo.uv.copy())]
@@ -130,6 +132,9 @@ def _compare_random(task, overrides, n_envs, steps, *, observation, reward, mode
         obs, r, term, trunc, info = venv.step(actions[t])
         rows.append((obs, r, term, trunc, venv.camera_pose, venv.servo.uv.copy()))
         assert info["_status"].all()
+        if statuses is not None:
+            ended = info.get("final_info", info)  # SAME_STEP: info is the next episode's
+            statuses.update(ended["status"][term | trunc].tolist())
     ends = 0
     for i in (range(n_envs) if members is None else members):
         ref = _single_rollout(single, seed + i, actions[:, i], mode)
@@ -151,9 +156,21 @@ def _compare_random(task, overrides, n_envs, steps, *, observation, reward, mode
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 def test_one_member_is_the_single_gym_env_with_autoreset(mode):
+    seen = set()
     ends = _compare_random(TASK_63, NOISY + ["controller.lost_target_iterations=3"], 1, 30,
-                           observation="features", reward="dense", mode=mode, max_steps=8)
+                           observation="features", reward="dense", mode=mode, max_steps=8,
+                           statuses=seen)
     assert ends >= 2  # episodes ended and were restarted within the run
+    assert "target_lost" in seen
+
+
+def test_discrete_actions_and_the_area1_goal_match_the_single_gym_env():
+    """The paper's four NN-RL actions, Eq 18 and goal "area1" from Table 1's start."""
+    seen = set()
+    _compare_random(TASK_63, NOISY + ["controller.lost_target_iterations=3"], 3, 30,
+                    observation="grid", reward="eq18", mode=AutoresetMode.NEXT_STEP, max_steps=10,
+                    action="discrete", goal="area1", statuses=seen)
+    assert seen
 
 
 def test_every_member_of_64_is_the_single_gym_env_from_its_own_wide_start():
