@@ -77,6 +77,14 @@ def test_batched_start_draws_are_the_single_draws(shape):
         assert np.allclose(R[s], oMc[:3, :3], atol=1e-13) and np.allclose(p[s], oMc[:3, 3], atol=1e-13)
 
 
+def test_member_streams_are_servoenvs():
+    from vsrl.rl.vector_servo import _stream
+
+    for seed in (0, 1, 12345):
+        for child in (0, 4):
+            assert np.array_equal(_stream(seed, child).random(8), ServoEnv._stream(seed, child).random(8))
+
+
 def test_the_batch_measures_the_goal_servoenv_measures_and_refuses_what_it_cannot_batch():
     cfg, src = load_task(TASK_63, NOISY + ['run.rerun="off"'])
     env = ServoEnv(cfg, src)

@@ -41,7 +41,7 @@ from vsrl.control import Area, Grid
 from vsrl.control.batch_ibvs import BatchControl
 from vsrl.control.reward import RewardConfig
 from vsrl.servo.config import ConfigError, TaskConfig
-from vsrl.servo.env import ServoEnv, camera_settings, scene_config
+from vsrl.servo.env import camera_settings, scene_config
 from vsrl.sim import assets, poses
 from vsrl.sim import batch_free_camera
 from vsrl.sim import batch_start
@@ -151,7 +151,11 @@ def _site_pose(model, data, name: str) -> np.ndarray:
 
 
 def _stream(seed: int, child: int) -> np.random.Generator:
-    return ServoEnv._stream(seed, child)  # the single environment's own rule, not a copy
+    """``ServoEnv._stream(seed, child)``: child ``child`` of ``SeedSequence(seed)``, built
+    directly from its spawn key (what ``spawn`` gives it) instead of spawning ``child + 1``
+    children, which costs a batch of thousands of members a second per seeded reset
+    (tests/test_vector_env.py checks the streams are the same)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(child,)))
 
 
 class BatchServo:
