@@ -208,8 +208,10 @@ def test_sigint_mid_training_exits_3_with_outputs_and_resume_adds_up(tmp_path):
                                        *sum((["--set", o] for o in FAST), [])),
                             cwd=REPO, stderr=subprocess.PIPE, text=True)
     try:
-        line = proc.stderr.readline()  # printed once the stop handler is installed
-        assert "Ctrl-C" in line, line
+        line = "start"
+        while line and "Ctrl-C" not in line:  # printed once the stop handler is installed
+            line = proc.stderr.readline()
+        assert line, "the training ended before it started"
         time.sleep(1.0)  # into the training loop
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=90)
