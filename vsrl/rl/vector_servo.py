@@ -202,8 +202,9 @@ class BatchServo:
         self.eq18 = True
         self.noise = BatchPixelNoise(cfg.disturbances.noise_sigma_px, N, n)
         self.start_rngs: list[np.random.Generator] = [None] * N
-        for m in range(N):  # as a ServoEnv built from the config: its run.seed's streams
-            self._seed(m, cfg.run.seed)
+        # As a ServoEnv built from the config, a member never seeded draws from run.seed's
+        # streams; they are made at its first reset (thousands of members cost a second).
+        self._seeded = np.zeros(N, dtype=bool)
         self.R = np.broadcast_to(np.eye(3), (N, 3, 3)).copy()
         self.p = np.zeros((N, 3))
         self.uv = np.full((N, n, 2), np.nan)
@@ -222,7 +223,9 @@ class BatchServo:
     # -- seeds and starts ------------------------------------------------------------------
     def _seed(self, member: int, seed: int) -> None:
         self.noise.seed(member, _stream(seed, 0))
-        self.start_rngs[member] = _stream(seed, START_STREAM)
+        if self.distribution is not None:  # the fixed start draws nothing
+            self.start_rngs[member] = _stream(seed, START_STREAM)
+        self._seeded[member] = True
 
     def _draw_starts(self, members: np.ndarray) -> None:
         """Drawn starts for ``members``, as ``ServoEnv._reset_drawn`` draws them (``draw_valid``
@@ -253,6 +256,8 @@ class BatchServo:
             for m, s in zip(members.tolist(), seeds):
                 if s is not None:
                     self._seed(m, int(s))
+        for m in members[~self._seeded[members]].tolist():
+            self._seed(m, self.config.run.seed)
         if self.distribution is None:
             self.R[members] = self.geometry.start_oMc[:3, :3]
             self.p[members] = self.geometry.start_oMc[:3, 3]
@@ -371,7 +376,7 @@ class BatchServo:
         drops finished members so that the rest step faster)."""
         members = np.asarray(members, dtype=np.int64)
         for name in ("R", "p", "uv", "visible", "depth", "error_norm", "reward", "status",
-                     "iteration", "lost_for", "prev_uv", "prev_visible", "start_attempts"):
+                     "iteration", "lost_for", "prev_uv", "prev_visible", "start_attempts", "_seeded"):
             setattr(self, name, getattr(self, name)[members])
         self.noise.take(members)
         self.start_rngs = [self.start_rngs[m] for m in members.tolist()]
