@@ -27,6 +27,7 @@ import argparse
 import collections
 import math
 import os
+import shlex
 import sys
 import time
 from dataclasses import dataclass, field
@@ -359,7 +360,7 @@ def main(argv=None) -> int:
             plot_success_map(m, png)
             figure = png.name
         figures.append(figure)
-    command = "python -m vsrl.bench vector " + " ".join(sys.argv[2:] if argv is None else argv)
+    command = "python -m vsrl.bench vector " + shlex.join(sys.argv[2:] if argv is None else argv)
     text = report(rows, maps, command.strip(), pinning, figures, args.noise, args.max_steps)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
