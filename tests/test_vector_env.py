@@ -33,12 +33,16 @@ TASK_63 = "tasks/6_3_ibvs.toml"
 WIDE = "tasks/wide.toml"
 
 
-def _same(a, b, what):
-    """Equal to TOL, NaN where the other is NaN."""
+def _same(a, b, what, tol=TOL):
+    """Equal to tol, NaN where the other is NaN."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     assert np.array_equal(np.isnan(a), np.isnan(b)), what
     ok = ~np.isnan(a)
-    assert np.allclose(a[ok], b[ok], rtol=0.0, atol=TOL), (what, np.abs(a[ok] - b[ok]).max())
+    assert np.allclose(a[ok], b[ok], rtol=0.0, atol=tol), (what, np.abs(a[ok] - b[ok]).max())
+
+
+#: The float32 observations: pixels equal to 1e-9 may still round to neighbouring float32 values.
+OBS_TOL = 1e-6
 
 
 # -- geometry ---------------------------------------------------------------------------------
@@ -152,9 +156,9 @@ def _compare_random(task, overrides, n_envs, steps, *, observation, reward, mode
             _same(vuv[i], uv, f"pixels member {i} step {t}")
             if isinstance(o, dict):
                 for key in o:
-                    _same(vo[key][i], o[key], f"observation {key} member {i} step {t}")
+                    _same(vo[key][i], o[key], f"observation {key} member {i} step {t}", OBS_TOL)
             else:
-                _same(vo[i], o, f"observation member {i} step {t}")
+                _same(vo[i], o, f"observation member {i} step {t}", OBS_TOL)
             assert abs(vr[i] - r) <= TOL, (i, t, vr[i], r)
             assert (vte[i], vtr[i]) == (te, tr), (i, t)
             ends += te or tr
