@@ -376,3 +376,22 @@ def test_sb3_adapter_runs_ppo():
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=64, n_epochs=1, seed=0, device="cpu")
     model.learn(total_timesteps=256)
     assert model.num_timesteps >= 256
+
+
+def test_gymnasium_vector_wrappers_and_partial_resets():
+    import gymnasium as gym
+
+    venv = VectorServoEnv(WIDE, 4, ["controller.lost_target_iterations=3"], action="twist",
+                          observation="normalised", reward="dense", max_steps=4)
+    envs = gym.wrappers.vector.RecordEpisodeStatistics(gym.wrappers.vector.NormalizeObservation(venv))
+    envs.reset(seed=0)
+    episodes = 0
+    for _ in range(10):
+        obs, r, term, trunc, info = envs.step(np.zeros((4, 6)))
+        assert obs.shape == (4, 20) and np.all(np.isfinite(obs))
+        episodes += int(info.get("_episode", np.zeros(4, bool)).sum())
+    assert episodes >= 4
+    before = venv.camera_pose
+    venv.reset(options={"reset_mask": np.array([True, False, False, True])})
+    after = venv.camera_pose
+    assert np.array_equal(before[1:3], after[1:3]) and not np.array_equal(before[0], after[0])
