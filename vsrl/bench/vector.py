@@ -11,7 +11,8 @@ and the BLAS/OpenMP pools to one thread):
 2. **IBVS success map**: ``--starts`` wide starts (seeds 1..N of tasks/wide.toml's shell, the
    single environment's starts for those seeds), batched IBVS (``vsrl.control.batch_ibvs``) to
    convergence or the task's budget (``vsrl.rl.vector_servo.run_controller``, the statuses of
-   ``run_episode``), timed from building the batch to the last episode's end; a figure of the
+   ``run_episode``), timed from building the batch to the last episode's end (and batched PBVS
+   on the true pose from the same starts, ``vsrl.control.batch_pbvs``); a figure of the
    success rate against the start's distance, elevation and roll, and the status counts. A few
    of the starts (``--check``) are also run through ``ServoEnv`` + the registry's IBVS with
    ``run_episode``, and must end the same way after the same number of iterations.
@@ -194,6 +195,29 @@ def ibvs_success_map(n_starts: int, n_check: int, overrides=(), solver: str = "n
     return out
 
 
+def pbvs_outcome(n_starts: int, overrides=()) -> tuple[dict, float, float]:
+    """Batched PBVS (``vsrl.control.batch_pbvs``) on the true pose error from the same starts:
+    (status counts, median iterations of the converged, seconds)."""
+    from vsrl.control.batch_pbvs import pbvs, pose_error_from_poses
+    from vsrl.rl.gym_env import load_task
+    from vsrl.rl.vector_servo import BatchServo, run_controller
+
+    cfg, source = load_task(TASK, [*overrides, 'run.rerun="off"'])
+    t0 = time.perf_counter()
+    servo = BatchServo(cfg, n_starts, source)
+    desired, scale = servo.geometry.desired_oMc, cfg.depth.factor
+
+    def law(s, m):
+        R, t = pose_error_from_poses(s.R[m], s.p[m], desired, scale)
+        return pbvs(R, t, s.uv[m], s.visible[m], s.uv_desired, cfg.ibvs)
+
+    res = run_controller(servo, law, seeds=list(range(1, n_starts + 1)))
+    seconds = time.perf_counter() - t0
+    it = res.iterations[res.converged]
+    return (dict(collections.Counter(res.status.tolist()).most_common()),
+            float(np.median(it)) if len(it) else math.nan, seconds)
+
+
 def plot_success_map(m: SuccessMap, path: Path) -> None:
     import matplotlib
 
@@ -238,7 +262,7 @@ def plot_success_map(m: SuccessMap, path: Path) -> None:
 # -- report ----------------------------------------------------------------------------------
 
 def report(rows: list[Throughput], maps: list, command: str, pinning: str,
-           figures: list, noise: float, max_steps: int) -> str:
+           figures: list, noise: float, max_steps: int, pbvs_rows=()) -> str:
     import datetime
     import platform
 
@@ -317,6 +341,17 @@ def report(rows: list[Throughput], maps: list, command: str, pinning: str,
             lines += ["", f"![success map]({figure})", "",
                       "Success rate per bin of the start's distance, elevation and roll (read back "
                       "from the drawn pose; the roll up to the tilts), and over distance x |roll|."]
+    if pbvs_rows:
+        lines += ["", "## PBVS on the same starts", "",
+                  "Batched PBVS (`vsrl.control.batch_pbvs`: the straight-line law and saturation of "
+                  "`PBVS.compute`) on the true pose error (a perfect pose estimate; the single PBVS "
+                  "runs PnP on the pixels, which is not batched), the [ibvs] gain and bounds, the "
+                  "same seeds, one `run_controller` call each.", "",
+                  "| starts | statuses | median iterations (converged) | wall time |",
+                  "|---|---|---:|---:|"]
+        for label, (counts, med, sec) in pbvs_rows:
+            lines.append(f"| {label} | " + ", ".join(f"{k} {v}" for k, v in counts.items())
+                         + f" | {med:.0f} | {sec:.1f} s |")
     return "\n".join(lines) + "\n"
 
 
@@ -360,8 +395,15 @@ def main(argv=None) -> int:
             plot_success_map(m, png)
             figure = png.name
         figures.append(figure)
+    pbvs_rows = []
+    for overrides_map in (variants if args.starts else []):
+        # The interaction matrix is IBVS's alone: PBVS runs on the shells.
+        shell = [o for o in overrides_map if not o.startswith("ibvs.interaction")]
+        label = "the task's shell" if not shell else ", ".join(f"`{o}`" for o in shell)
+        pbvs_rows.append((label, pbvs_outcome(args.starts, shell)))
+        print(f"PBVS {overrides_map}: {pbvs_rows[-1][1]}", flush=True)
     command = "python -m vsrl.bench vector " + shlex.join(sys.argv[2:] if argv is None else argv)
-    text = report(rows, maps, command.strip(), pinning, figures, args.noise, args.max_steps)
+    text = report(rows, maps, command.strip(), pinning, figures, args.noise, args.max_steps, pbvs_rows)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text)
