@@ -221,12 +221,20 @@ class LearnedServoEnv(_gym().Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        from vsrl.sim.plants import PlantError
+
         rng = self.np_random
-        pos, rpy = self.starts[int(rng.integers(len(self.starts)))]
-        dp = rng.uniform(-self.box[0], self.box[0], 3)
-        dr = rng.uniform(-self.box[1], self.box[1], 3)
-        self.servo.task.set_start_pose(pos + dp, rpy + dr)
-        self._step = self.servo.reset(seed=int(rng.integers(2**31)))
+        for attempt in range(100):  # an arm may not reach a drawn start: draw again
+            pos, rpy = self.starts[int(rng.integers(len(self.starts)))]
+            dp = rng.uniform(-self.box[0], self.box[0], 3)
+            dr = rng.uniform(-self.box[1], self.box[1], 3)
+            self.servo.task.set_start_pose(pos + dp, rpy + dr)
+            try:
+                self._step = self.servo.reset(seed=int(rng.integers(2**31)))
+                break
+            except PlantError:
+                if attempt == 99:
+                    raise
         self._t = 0
         self._cost = cost(self._step.features, self.uv_desired, self.diagonal)
         return self._encode(self._step.features), {}

@@ -20,6 +20,8 @@ Recipes (:data:`RECIPES`):
 * ``gain``: PPO on IBVS's per-iteration gain, log-uniform in [0.005, 0.04] (up to the adaptive
   gain's lambda_0: the 0.1 of a first version, fine on the free camera, made the UR5 halt at a
   singularity or joint limit within 1-8 iterations from every bench start), same fallback;
+* ``gain_arm``: the same trained on the UR5 (the free camera's policy loses the points on the
+  arm from the Table 2 starts);
 * ``end_to_end``: PPO on the twist itself (5 cm/s, 10 deg/s per axis), success only when
   still, gamma 0.9.
 """
@@ -62,6 +64,14 @@ class Recipe:
     box: tuple[float, float] = (0.08, 8.0)
     n_envs: int = 8
     hyperparameters: dict = field(default_factory=dict)
+    #: "free" (the free camera) or "arm" (the UR5: its twist mapping's halts and the motions near
+    #: a singularity the free camera does not have).
+    plant: str = "free"
+
+    @property
+    def overrides(self) -> tuple[str, ...]:
+        return TRAIN_OVERRIDES if self.plant == "free" else \
+            tuple(o for o in TRAIN_OVERRIDES if not o.startswith("scene.plant")) + (f'scene.plant="{self.plant}"',)
 
 
 def _ppo(gamma: float, log_std: float, **kw) -> dict:
@@ -79,6 +89,11 @@ RECIPES: dict[str, Recipe] = {
         steps=200_000, hyperparameters=_ppo(0.95, -1.0)),
     "gain": Recipe({"kind": "gain", "ibvs": ADAPTIVE_IBVS, "residual": FALLBACK,
                     "lam_range": [0.005, 0.04]}, steps=100_000, hyperparameters=_ppo(0.95, -0.5)),
+    # The same on the UR5: the free-camera gain policy picks 0.04 from the first iteration, and
+    # from the Table 2 starts the arm, near a singularity, then loses every point in one step.
+    "gain_arm": Recipe({"kind": "gain", "ibvs": ADAPTIVE_IBVS, "residual": FALLBACK,
+                        "lam_range": [0.005, 0.04]}, steps=100_000, hyperparameters=_ppo(0.95, -0.5),
+                       plant="arm"),
     "end_to_end": Recipe({"kind": "end_to_end", "bounds": [0.05] * 3 + [math.radians(10.0)] * 3},
                          steps=300_000, hyperparameters=_ppo(0.9, -0.5)),
 }
@@ -91,7 +106,7 @@ def make_env(recipe: Recipe, n_envs: int | None = None, seed: int = 0):
     from .learned import LearnedServoEnv
 
     def factory():
-        return LearnedServoEnv(recipe.spec, BASE_TASK, TRAIN_OVERRIDES, starts=PAPER_STARTS,
+        return LearnedServoEnv(recipe.spec, BASE_TASK, recipe.overrides, starts=PAPER_STARTS,
                                box=recipe.box, max_steps=recipe.max_steps)
 
     venv = VecMonitor(DummyVecEnv([factory] * (n_envs or recipe.n_envs)), info_keywords=("is_success", "status"))
@@ -228,7 +243,7 @@ def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: i
     facts = {"env": {"observation": recipe.spec["kind"], "action": recipe.spec["kind"],
                      "max_steps": episode_steps or recipe.max_steps},
              "controller": recipe.spec,
-             "task": {"name": "learned_" + name, "file": BASE_TASK, "overrides": list(TRAIN_OVERRIDES),
+             "task": {"name": "learned_" + name, "file": BASE_TASK, "overrides": list(recipe.overrides),
                       "starts": [list(map(list, s)) for s in PAPER_STARTS], "box": list(recipe.box)},
              "training": {"recipe": name, "command": command, "seed": seed, "steps": steps,
                           "wall_time_s": round(wall, 1), "episodes": len(episodes),
