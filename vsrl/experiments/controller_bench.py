@@ -69,6 +69,8 @@ POLICIES: dict[str, str] = {
     "residual_ibvs": "policies/residual_ibvs.json",
     "gain_ibvs": "policies/gain_ibvs.json",
     "end_to_end": "policies/end_to_end.json",
+    "residual_learned_fallback": "policies/residual_learned_fallback.json",
+    "gain_ibvs_arm": "policies/gain_ibvs_arm.json",
 }
 
 #: Section 6's starts (paper frame o): position [m], roll/pitch/yaw [deg].
