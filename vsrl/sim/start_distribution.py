@@ -35,6 +35,11 @@ from vsrl.sim import poses
 from vsrl.util import checks as _checks
 
 
+#: Unit doubles one attempt of either shape consumes (the batched draw, vsrl.sim.batch_start,
+#: takes them with one ``rng.random(6)`` per member and attempt, as the single draw does).
+DRAWS_PER_ATTEMPT = 6
+
+
 class StartError(RuntimeError):
     """No valid start in ``max_attempts`` draws."""
 
@@ -64,12 +69,18 @@ class StartBox:
         _nonneg3("position_m", self.position_m)
         _nonneg3("rpy_deg", self.rpy_deg)
 
+    def poses(self, u: np.ndarray, start_xyz: np.ndarray, start_rpy_deg: np.ndarray):
+        """(R (M, 3, 3), p (M, 3)) of M draws from their unit doubles u (M, 6) (3 position then
+        3 angle offsets), around the start's position (3,) [m] and roll/pitch/yaw (3,) [deg]."""
+        dp = _uniform(u[:, 0:3], -1.0, 1.0) * np.asarray(self.position_m, float)
+        dr = _uniform(u[:, 3:6], -1.0, 1.0) * np.asarray(self.rpy_deg, float)
+        return _rpy_matrices(np.deg2rad(start_rpy_deg + dr)), start_xyz + dp
+
     def draw(self, rng: np.random.Generator, start_oMc: np.ndarray, **_) -> np.ndarray:
-        """oMc (4, 4): the start moved by one uniform draw (3 position then 3 angle numbers)."""
+        """oMc (4, 4): the start moved by one uniform draw (``DRAWS_PER_ATTEMPT`` doubles)."""
         xyz, rpy = poses.xyz_rpy_from_pose(start_oMc)
-        dp = rng.uniform(-1.0, 1.0, 3) * np.asarray(self.position_m, float)
-        dr = rng.uniform(-1.0, 1.0, 3) * np.asarray(self.rpy_deg, float)
-        return poses.pose_from_xyz_rpy(xyz + dp, rpy + dr)
+        R, p = self.poses(rng.random((1, DRAWS_PER_ATTEMPT)), xyz, rpy)
+        return poses.make_pose(R[0], p[0])
 
 
 @dataclass(frozen=True)
@@ -90,53 +101,72 @@ class StartShell:
         if not (isinstance(self.tilt_deg, (int, float)) and 0.0 <= self.tilt_deg <= 45.0):
             raise _checks.SettingError("tilt_deg", self.tilt_deg, "must be in [0, 45]")
 
+    def poses(self, u: np.ndarray, desired_oMc: np.ndarray, center: np.ndarray):
+        """(R (M, 3, 3), p (M, 3)) of M draws from their unit doubles u (M, 6): the camera
+        ``d`` from the target's centre (3,) [m], ``elevation`` off the desired optical axis
+        (cos(elevation) uniform: uniform over the cap's area, as CNS samples it; an angle drawn
+        uniformly would crowd the starts near the axis), at ``azimuth``, looking at the centre
+        with the desired camera's x axis as "right", turned by ``roll`` about its optical axis
+        and tilted about x then y."""
+        d = _uniform(u[:, 0], *self.distance_m)
+        lo, hi = np.radians(self.elevation_deg[0]), np.radians(self.elevation_deg[1])
+        elev = np.arccos(_uniform(u[:, 1], np.cos(hi), np.cos(lo)))
+        azim = np.radians(_uniform(u[:, 2], *self.azimuth_deg))
+        roll = np.radians(_uniform(u[:, 3], *self.roll_deg))
+        tilt = np.radians(_uniform(u[:, 4:6], -self.tilt_deg, self.tilt_deg))
+        R_d = desired_oMc[:3, :3]
+        # In the desired camera's axes the direction from the target to the camera is -z,
+        # swung by the elevation towards the azimuth's direction in the image plane.
+        toward = np.stack((np.sin(elev) * np.cos(azim), np.sin(elev) * np.sin(azim), -np.cos(elev)), axis=1)
+        position = center + d[:, None] * (toward @ R_d.T)
+        z = (center - position) / d[:, None]  # optical axis onto the centre
+        # The desired camera's x axis, projected off z, is the reference "right" (elevation
+        # <= 89 deg keeps it from vanishing).
+        x_ref = R_d[:, 0] - (z @ R_d[:, 0])[:, None] * z
+        x = x_ref / np.linalg.norm(x_ref, axis=1)[:, None]
+        R_look = np.stack((x, np.cross(z, x), z), axis=2)
+        R = R_look @ _axis_rotations(2, roll) @ _axis_rotations(0, tilt[:, 0]) @ _axis_rotations(1, tilt[:, 1])
+        return R, position
+
     def draw(self, rng: np.random.Generator, desired_oMc: np.ndarray,
              target_center_o: np.ndarray, **_) -> np.ndarray:
-        """oMc (4, 4) of one draw: distance, elevation, azimuth, roll, tilt x, tilt y (in that
-        order from ``rng``; each uniform, the elevation uniform over the cap's area), around
-        ``target_center_o`` (3,) [m] seen from ``desired_oMc``'s side."""
-        d = rng.uniform(*self.distance_m)
-        # Uniform over the cap's area, as CNS samples it: cos(elevation) uniform (an angle
-        # drawn uniformly would crowd the starts near the axis).
-        lo, hi = (math.radians(a) for a in self.elevation_deg)
-        elev = math.acos(rng.uniform(math.cos(hi), math.cos(lo)))
-        azim = math.radians(rng.uniform(*self.azimuth_deg))
-        roll = math.radians(rng.uniform(*self.roll_deg))
-        tilt = np.radians(rng.uniform(-self.tilt_deg, self.tilt_deg, 2))
-        R_d = desired_oMc[:3, :3]
-        # In the desired camera's axes: the direction from the target to the camera is -z,
-        # swung by the elevation towards the azimuth's direction in the image plane.
-        toward_camera_d = np.array([math.sin(elev) * math.cos(azim), math.sin(elev) * math.sin(azim),
-                                    -math.cos(elev)])
-        center = np.asarray(target_center_o, float)
-        position = center + d * (R_d @ toward_camera_d)
-        z = (center - position) / d  # optical axis onto the centre
-        # Keep the desired camera's x axis as the reference "right" (projected off z).
-        x_ref = R_d[:, 0] - (R_d[:, 0] @ z) * z
-        if np.linalg.norm(x_ref) < 1e-9:  # unreachable for elevation <= 89 deg; kept for safety
-            x_ref = R_d[:, 1] - (R_d[:, 1] @ z) * z
-        x = x_ref / np.linalg.norm(x_ref)
-        R_look = np.column_stack([x, np.cross(z, x), z])
-        R = R_look @ _rot_z(roll) @ _rot_x(tilt[0]) @ _rot_y(tilt[1])
-        return poses.make_pose(R, position)
+        """oMc (4, 4) of one draw (``DRAWS_PER_ATTEMPT`` doubles: distance, cos(elevation),
+        azimuth, roll, tilt x, tilt y) around ``target_center_o`` (3,) [m], seen from
+        ``desired_oMc``'s side."""
+        R, p = self.poses(rng.random((1, DRAWS_PER_ATTEMPT)), desired_oMc,
+                          np.asarray(target_center_o, float))
+        return poses.make_pose(R[0], p[0])
 
 
 StartDistribution = Union[StartBox, StartShell]
 
 
-def _rot_x(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+def _uniform(u: np.ndarray, low, high) -> np.ndarray:
+    """NumPy's ``uniform(low, high)`` from its unit double ``u``: ``low + (high - low) u``."""
+    return low + (high - low) * u
 
 
-def _rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+def _rpy_matrices(rpy_rad: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (the configs' convention, ``vsrl.sim.poses``) per row of
+    (M, 3) roll, pitch, yaw [rad] -> (M, 3, 3)."""
+    r, p, y = rpy_rad[:, 0], rpy_rad[:, 1], rpy_rad[:, 2]
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    R = np.empty((len(rpy_rad), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = -sp, cp * sr, cp * cr
+    return R
 
 
-def _rot_z(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+def _axis_rotations(axis: int, a: np.ndarray) -> np.ndarray:
+    """(M, 3, 3) rotations by angles a (M,) [rad] about x (0), y (1) or z (2)."""
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R[:, axis, axis] = 1.0
+    R[:, i, i], R[:, j, j] = c, c
+    R[:, i, j], R[:, j, i] = -s, s
+    return R
 
 
 def points_in_view(oMc: np.ndarray, points_o: np.ndarray, intrinsics, margin_px: float) -> int:
