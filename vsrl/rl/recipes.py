@@ -255,7 +255,8 @@ def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: i
     path = policy_file.save(out / "policy.json", model, "ppo", facts)
     write_episodes(out / "episodes.csv", episodes)
     if episodes:
-        plot_curves(out / "curves.png", episodes, f"PPO, learned controller {name!r} (free camera)")
+        plot_curves(out / "curves.png", episodes, f"PPO, learned controller {name!r} "
+                    f"({'free camera' if recipe.plant == 'free' else 'UR5 arm'})")
     return path
 
 
