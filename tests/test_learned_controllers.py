@@ -167,3 +167,18 @@ def test_a_controller_section_without_its_settings_is_rejected(trained, tmp_path
     (tmp_path / "policy.pt").write_bytes((trained["gain"] / "policy.pt").read_bytes())
     with pytest.raises(PolicyError, match="lam_range"):
         load(tmp_path / "policy.json")
+
+
+def test_policy_fallback_lets_the_correction_alone_drive_within_its_own_bound():
+    s = ResidualSettings(fallback="policy", max_angular=math.radians(2.0),
+                         fallback_max_angular=math.radians(5.0))
+    res = ResidualIBVS(_ibvs(), s, lambda x: np.array([0, 0, 0, 0, -1.0, 0]), lambda o, b, w: np.zeros(20))
+    uv = np.array([[80.0, 130.0], [75.0, 250.0], [np.nan, np.nan], [np.nan, np.nan]])
+    obs = ServoObservation(uv, [True, True, False, False], [0.6, 0.6, np.nan, np.nan])
+    out = res.compute(obs)
+    assert out.valid and out.twist[4] == pytest.approx(-math.radians(5.0)) and not out.twist[:4].any()
+    # with every point in view IBVS drives again and the correction keeps its own bound
+    full = _obs((120.0, -80.0))
+    assert np.abs(res.compute(full).twist[4] - _ibvs().compute(full).twist[4]) <= math.radians(2.0) + 1e-12
+    with pytest.raises(ValueError, match="fallback"):
+        GainIBVS(_ibvs(), s, (0.005, 0.04))
