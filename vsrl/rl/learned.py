@@ -221,7 +221,7 @@ class LearnedServoEnv(_gym().Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        from vsrl.sim.plants import PlantError
+        from vsrl.servo.env import PlantError  # the servo layer re-exports the plant's error
 
         rng = self.np_random
         for attempt in range(100):  # an arm may not reach a drawn start: draw again
