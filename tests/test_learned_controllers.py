@@ -113,7 +113,7 @@ def trained(tmp_path_factory):
     output folder."""
     import torch
 
-    from vsrl.rl import recipes, training
+    from vsrl.rl import training
 
     torch.set_num_threads(1)
     out = {}
@@ -135,7 +135,7 @@ def test_each_recipe_trains_saves_and_runs_in_vsrl_run(trained, name, make_episo
     folder = trained[name]
     for f in ("policy.json", "policy.pt", "episodes.csv", "curves.png"):
         assert (folder / f).is_file()
-    desc, net = load(folder / "policy.json")
+    desc, _ = load(folder / "policy.json")
     assert desc["controller"]["kind"] == name and desc["training"]["steps"] >= 256
     assert desc["training"]["command"].startswith("vsrl train --recipe " + name)
     ep = make_episode('controller.kind="policy"', f'controller.policy="{folder / "policy.json"}"',
@@ -150,11 +150,11 @@ def test_each_recipe_trains_saves_and_runs_in_vsrl_run(trained, name, make_episo
 def test_policy_file_round_trips_the_networks_actions(trained):
     from vsrl.rl.policy_file import load
 
-    desc, net = load(trained["residual"] / "policy.json")
+    _, net = load(trained["residual"] / "policy.json")
     x = np.linspace(-1, 1, 20, dtype=np.float32)
     a = net.act(x)
     assert a.shape == (6,) and np.all(np.abs(a) <= 1.0)
-    desc2, net2 = load(trained["residual"] / "policy.json")
+    _, net2 = load(trained["residual"] / "policy.json")
     assert np.array_equal(net2.act(x), a)
 
 

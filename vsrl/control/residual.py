@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -93,7 +93,7 @@ class ResidualSettings:
                 "fallback_max_angular_deg": math.degrees(self.fallback_max_angular)}
 
     @classmethod
-    def from_description(cls, d: dict) -> "ResidualSettings":
+    def from_description(cls, d: dict) -> ResidualSettings:
         return cls(float(d["max_linear"]), math.radians(float(d["max_angular_deg"])),
                    tuple(d["fade_px"]), str(d["fallback"]), float(d["centre_gain"]),
                    math.radians(float(d.get("fallback_max_angular_deg", 5.0))))

@@ -250,7 +250,7 @@ def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: i
                           "successes_last_100": sum(e["success"] for e in episodes[-100:]),
                           "commit": commit or git_commit(), "machine_at_start": machine_at_start,
                           "machine_at_end": machine(),
-                          "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                          "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                           "algorithm": "ppo", "hyperparameters": _jsonable(recipe.hyperparameters)}}
     path = policy_file.save(out / "policy.json", model, "ppo", facts)
     write_episodes(out / "episodes.csv", episodes)
