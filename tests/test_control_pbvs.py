@@ -184,3 +184,17 @@ def test_adaptive_gain_reads_the_pixel_error_as_in_ibvs():
     assert info.error_norm == pytest.approx(np.linalg.norm(obs.uv - UV_DES))
     assert info.lam == pytest.approx(cfg.gain(info.error_norm))
     assert info.lam == pytest.approx(IBVS(cfg, K, UV_DES, Z_DES).compute(obs).info.ibvs.lam)
+
+
+def test_visp_norm_evaluates_the_gain_on_the_pose_task_velocity():
+    from vsrl.control.ibvs import AdaptiveGain
+
+    cfg = IBVSConfig(adaptive=AdaptiveGain(0.1, 0.01, 0.002, norm="visp"), **UNBOUNDED)
+    obs = Camera(*START).observe()
+    ctl = PBVS(cfg, K, UV_DES, POINTS)
+    out = ctl.compute(obs)
+    R, t = ctl.pose_error(ctl.estimate_pose(obs.uv, obs.visible))
+    x = float(np.max(np.abs(np.concatenate([R.T @ t, theta_u(R)]))))
+    assert out.valid
+    assert out.info.pbvs.lam == pytest.approx(cfg.adaptive(x))
+    assert out.info.pbvs.lam != pytest.approx(cfg.adaptive(out.info.pbvs.error_norm))

@@ -211,11 +211,17 @@ class PBVS:
         if n < MIN_POINTS:
             return ControlOutput.zero(False, f"too few points for PnP ({n} < {MIN_POINTS})",
                                       _info(PBVSInfo(error_norm=enorm, n_points=n)))
-        lam = self.config.gain(enorm)
+        visp = self.config.adaptive is not None and self.config.adaptive.norm == "visp"
+        lam = math.nan if visp else self.config.gain(enorm)
         cMo = self.estimate_pose(obs.uv, mask)
         if cMo is None:
             return ControlOutput.zero(False, "PnP failed", _info(PBVSInfo(error_norm=enorm, lam=lam, n_points=n)))
         R, t = self.pose_error(cMo)
+        if visp:
+            # ViSP's vpServo evaluates vpAdaptiveGain on the task velocity before the gain;
+            # for the pose features (t, theta u) that is [R^T t, theta u] [m, rad].
+            tu = np.zeros(3) if self.config.translation_only else theta_u(R)
+            lam = self.config.gain(enorm, velocity=np.concatenate([R.T @ t, tu]))
         reproj = self._reprojection_rms(cMo, obs.uv, mask)
         twist = self.twist(R, t, lam)
         _, factor = saturate(twist, self.config.max_linear, self.config.max_angular)
