@@ -20,8 +20,9 @@ COMMANDS = {
     "run": ("vsrl.run", "run one task (TOML) and write its trajectory, summary and figures"),
     "sweep": ("vsrl.sweep", "run every point of a sweep file (local pool or Ray), resumable"),
     "report": ("vsrl.report", "Table 3 over seeds beside the paper; `report controllers`: the ranking"),
-    "train": ("vsrl.train", "train a deep-RL baseline (Stable-Baselines3) on a task"),
-    "bench": ("vsrl.bench", "speed benchmarks: loop, learning, timebase, micro, controllers, render, peers"),
+    "train": ("vsrl.train", "train a deep-RL baseline or a learned controller's recipe (Stable-Baselines3)"),
+    "bench": ("vsrl.bench", "benchmarks: loop, learning, timebase, micro, controllers, render, peers,\n"
+              "          random-actions, vector"),
 }
 
 
