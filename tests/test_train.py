@@ -309,3 +309,22 @@ def test_graceful_stop_first_signal_requests_the_second_aborts():
 def test_resume_of_a_folder_without_a_run_exits_2_naming_it(tmp_path, capsys):
     assert train.main(["dqn", "--resume", str(tmp_path), "--quiet"]) == 2
     assert str(tmp_path) in capsys.readouterr().err
+
+
+def test_a_policy_on_normalised_features_runs_in_vsrl_run_as_trained(tmp_path, make_episode):
+    """--observation normalised: the policy controller encodes each observation as the
+    environment did (encode_normalised), so its twist is the policy's action on it."""
+    from vsrl.rl.action_encoding import ActionMap
+
+    out = tmp_path / "ppo"
+    code = train.main(["ppo", str(TASK), "--steps", "300", "--out", str(out), "--episode-steps", "30",
+                       "--observation", "normalised", "--quiet", *sum((["--set", o] for o in FAST), [])])
+    assert code == 0
+    desc, net = policies.load(out / "policy.json")
+    assert desc["env"]["observation"] == "normalised"
+    ep = make_episode(*FAST, 'controller.kind="policy"', f'controller.policy="{out / "policy.json"}"',
+                      "controller.max_iterations=5", task=TASK.stem)
+    step = ep.env.reset(seed=0)
+    x = observations.encode_normalised(step.features, ep.env.uv_desired, (640, 480))
+    expected = ActionMap.from_config("twist", ep.env.config).twist(net.act(x))
+    np.testing.assert_allclose(ep.controller.compute(step.features).twist, expected, atol=1e-12)

@@ -29,7 +29,7 @@ class PolicyController:
 
     Args:
         net: ``vsrl.rl.policy_file.PolicyNet`` with its weights.
-        observation: the encoding it was trained on ("features" | "grid").
+        observation: the encoding it was trained on ("features" | "grid" | "normalised").
         action_map: ``vsrl.rl.action_encoding.ActionMap`` of the encoding it was trained on.
         uv_desired: (N, 2) s* [px]; grid: the NN-RL grid; tracked_index: the tracked point.
         algorithm: "dqn" | "ppo" | "sac" (diagnostics only).
@@ -104,9 +104,10 @@ def from_task(cfg, context):
     spec = desc.get("controller")
     if spec is not None:
         return _learned(spec, desc, net, path, cfg, context)
-    if observation not in ("features", "grid"):
+    if observation not in ("features", "grid", "normalised"):
         raise ConfigError(f"{path}: a policy on {observation!r} observations cannot run in "
-                          "vsrl.run (it sees features, not images)", context.source, key, name)
+                          "vsrl.run (it sees one flat feature vector: features, grid or normalised; "
+                          "not images or goal dicts)", context.source, key, name)
     try:
         action_map = ActionMap.from_config(action, cfg)
     except ValueError as err:

@@ -1,5 +1,5 @@
 """Deep-RL baselines on the servo (issue 13): `python -m vsrl.train ALGO TASK [--steps N]
-[--seed S] [--out DIR] [--set KEY=VALUE ...] [--observation features|grid] [--reward eq18|dense]
+[--seed S] [--out DIR] [--set KEY=VALUE ...] [--observation features|grid|normalised] [--reward eq18|dense]
 [--goal converge|area1] [--episode-steps N] [--resume RUN_DIR] [--quiet]`.
 
 Trains Stable-Baselines3 (CPU, torch) on ``vsrl/Servo-v0`` of the task: DQN on the paper's
@@ -81,7 +81,7 @@ def parse_args(argv):
     p.add_argument("--out", type=Path, help="output folder (default logs/train/<task>/<algo>-<timestamp>)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set scene.plant=\"free\"")
-    p.add_argument("--observation", choices=("features", "grid"))
+    p.add_argument("--observation", choices=("features", "grid", "normalised"))
     p.add_argument("--reward", choices=("eq18", "dense"))
     p.add_argument("--goal", choices=("converge", "area1"))
     p.add_argument("--episode-steps", type=int, default=200, help="step budget of an episode")
