@@ -20,6 +20,7 @@ ALLOWED = {
     "rl": {"util", "vision", "sim", "control", "servo"},
     "experiments": {"util", "vision", "sim", "control", "telemetry", "servo", "rl"},
     "bench": {"util", "vision", "sim", "control", "telemetry", "servo", "rl", "experiments"},
+    "ros": {"util", "vision", "sim", "control", "telemetry", "servo", "rl"},
 }
 
 
