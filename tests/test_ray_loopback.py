@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import socket
 import time
 
 import pytest
@@ -50,7 +51,7 @@ def _role(proc: psutil.Process) -> str:
 
 def _inet(proc: psutil.Process) -> list:
     return [c for c in proc.net_connections(kind="inet")
-            if c.type == 2 or c.status == psutil.CONN_LISTEN or c.raddr]  # 2: SOCK_DGRAM
+            if c.type == socket.SOCK_DGRAM or c.status == psutil.CONN_LISTEN or c.raddr]
 
 
 def _ray_sockets(driver_before: set) -> list[tuple[str, int, object]]:
@@ -68,7 +69,7 @@ def _ray_sockets(driver_before: set) -> list[tuple[str, int, object]]:
 
 
 def _listening_roles(rows) -> set[str]:
-    return {role for role, _, c in rows if c.type == 1 and c.status == psutil.CONN_LISTEN}
+    return {role for role, _, c in rows if c.type == socket.SOCK_STREAM and c.status == psutil.CONN_LISTEN}
 
 
 def test_the_local_ray_instance_binds_only_loopback():
@@ -97,7 +98,7 @@ def test_the_local_ray_instance_binds_only_loopback():
 
     assert seen["record"]["status"] == "error"  # the task ran on a Ray worker and came back
     rows = seen["rows"]
-    described = [(role, pid, "udp" if c.type == 2 else f"tcp {c.status}", c.laddr, c.raddr)
+    described = [(role, pid, "udp" if c.type == socket.SOCK_DGRAM else f"tcp {c.status}", c.laddr, c.raddr)
                  for role, pid, c in rows]
     assert set(ROLES) <= _listening_roles(rows), described
     assert "driver" in _listening_roles(rows), described  # the driver's own gRPC server
