@@ -18,7 +18,7 @@ import pytest
 ray = pytest.importorskip("ray")
 psutil = pytest.importorskip("psutil")
 
-from vsrl.experiments.backends import run_ray  # noqa: E402
+from vsrl.experiments.backends import run_ray
 
 # Ray processes that must each hold a listening socket before the check counts: without them
 # the test would pass on a half-started instance.
@@ -69,7 +69,8 @@ def _ray_sockets(driver_before: set) -> list[tuple[str, int, object]]:
 
 
 def _listening_roles(rows) -> set[str]:
-    return {role for role, _, c in rows if c.type == socket.SOCK_STREAM and c.status == psutil.CONN_LISTEN}
+    return {role for role, _, c in rows
+            if c.type == socket.SOCK_STREAM and c.status == psutil.CONN_LISTEN}
 
 
 def test_the_local_ray_instance_binds_only_loopback():
@@ -98,8 +99,8 @@ def test_the_local_ray_instance_binds_only_loopback():
 
     assert seen["record"]["status"] == "error"  # the task ran on a Ray worker and came back
     rows = seen["rows"]
-    described = [(role, pid, "udp" if c.type == socket.SOCK_DGRAM else f"tcp {c.status}", c.laddr, c.raddr)
-                 for role, pid, c in rows]
+    described = [(role, pid, "udp" if c.type == socket.SOCK_DGRAM else f"tcp {c.status}",
+                  c.laddr, c.raddr) for role, pid, c in rows]
     assert set(ROLES) <= _listening_roles(rows), described
     assert "driver" in _listening_roles(rows), described  # the driver's own gRPC server
     bad = [d for d, (_, _, c) in zip(described, rows)
