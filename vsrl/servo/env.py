@@ -415,6 +415,40 @@ class ServoEnv:
         self.start_pose, self.start_attempts = oMc, attempts
         return reached[-1]
 
+    # -- observations from outside (a ROS camera, vsrl.ros.servo_node) -------------------------
+    def begin_external(self, seed: int | None, oMc_seed: np.ndarray | None = None) -> None:
+        """Start an episode whose observations come from elsewhere (:meth:`observe_external`):
+        the same seeding as :meth:`reset` (pixel noise, dropped frames), the tracker's
+        identities seeded at ``oMc_seed`` (default: :attr:`start_pose`, the configured start),
+        nothing rendered or measured here. The scene itself stays where it is."""
+        if seed is not None:
+            self.features.noise.rng = self._stream(seed, 0)
+            self._drop_rng = self._stream(seed, 2)
+        self.features.seed(self.start_pose if oMc_seed is None else oMc_seed)
+        self._lost_for = self._stale_for = 0
+        self._last = None
+
+    def observe_external(self, image: np.ndarray, oMc: np.ndarray | None,
+                         joint_positions: np.ndarray | None = None,
+                         joint_velocities: np.ndarray | None = None) -> ServoStep:
+        """Measure one observation that came from outside, as :meth:`reset` (the first after
+        :meth:`begin_external`) or :meth:`step` (the later ones) measure theirs: the feature
+        pipeline, latency and drops, the error norm, the status (converged, target lost,
+        budget) and the reward. ``image`` (H, W[, 3]) uint8 as the camera saw it (its lens
+        already in it); ``oMc`` (4, 4) the camera pose in frame o, or None where no pose is
+        known (pixel features with PnP or constant depth need none; its rows then hold NaN).
+        Afterwards :meth:`command` gates a twist for this observation."""
+        n = 0 if joint_positions is None else len(joint_positions)
+        unknown = np.full((4, 4), np.nan)
+        raw = {"image": image, "camera_pose": unknown if oMc is None else np.asarray(oMc, float),
+               "joint_positions": np.zeros(n) if joint_positions is None else np.asarray(joint_positions, float),
+               "joint_velocities": (np.zeros(n) if joint_velocities is None
+                                    else np.asarray(joint_velocities, float))}
+        previous = self._last
+        iteration = 1 if previous is None else previous.iteration + 1
+        self._last = self._observe(raw, iteration, Status.OK, previous)
+        return self._last
+
     def command(self, twist: np.ndarray) -> np.ndarray:
         """The twist (6,) the environment applies for ``twist`` in the current observation:
         zero once the episode is over, while no feature is visible (nothing to servo on) and
