@@ -23,6 +23,7 @@ COMMANDS = {
     "train": ("vsrl.train", "train a deep-RL baseline or a learned controller's recipe (Stable-Baselines3)"),
     "bench": ("vsrl.bench", "benchmarks: loop, learning, timebase, micro, controllers, render, peers,\n"
               "          random-actions, vector"),
+    "ros": ("vsrl.ros.__main__", "ROS 2: `ros sim` the task's scene as a robot (loopback-only DDS unless --network)"),
 }
 
 

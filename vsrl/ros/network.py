@@ -139,14 +139,14 @@ def import_rclpy(network: bool = False, domain_id: int | None = None):
     return rclpy
 
 
-def init(args=None, network: bool = False, domain_id: int | None = None):
-    """``rclpy.init`` with the loopback profile in force; returns rclpy's default context.
-
-    Idempotent: a second call in a process already initialised this way returns the context.
+def init(args=None, network: bool = False, domain_id: int | None = None, **init_kwargs):
+    """``rclpy.init(args=args, **init_kwargs)`` with the loopback profile in force (e.g.
+    ``signal_handler_options`` to keep the caller's SIGINT/SIGTERM handlers); returns rclpy's
+    default context. Idempotent: a process already initialised this way gets the context back.
     """
     rclpy = import_rclpy(network=network, domain_id=domain_id)
     if not rclpy.ok():
-        rclpy.init(args=args)
+        rclpy.init(args=args, **init_kwargs)
     from rclpy.utilities import get_default_context  # noqa: PLC0415
 
     return get_default_context()

@@ -1,0 +1,192 @@
+"""`python -m vsrl.ros sim`: the task's scene as a ROS 2 robot, driven over loopback.
+
+The sim runs in a subprocess (through vsrl.ros.network, the loopback profile); this test process
+is the client (also through network.init). Lockstep with exact features: N twists give N + 1
+images / camera_info / joint_states / camera poses, and the poses equal ServoEnv's in-process
+trajectory for the same twists and seed. Then the reset service, a refused NaN command, the
+sockets (loopback only) and SIGTERM (exit 0).
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from loopback_sockets import unique_domain_id, violations  # noqa: E402
+from vsrl.ros import network  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = ROOT / "tasks" / "6_3_ibvs.toml"
+OVERRIDES = ['features.source="exact"']
+SEED = 3
+#: twists [m/s, rad/s] in the optical frame, small enough to keep the target in view.
+TWISTS = np.array([[0.01, 0.0, 0.02, 0.0, 0.0, 0.01],
+                   [0.0, -0.01, 0.01, 0.01, 0.0, 0.0],
+                   [-0.01, 0.01, 0.0, 0.0, -0.01, 0.0]])
+
+
+def _in_process_poses(overrides, seed, twists):
+    """wMc after the reset and after each twist, from ServoEnv in this process."""
+    from vsrl.servo.config import load_text
+    from vsrl.servo.env import ServoEnv
+
+    cfg = load_text(TASK.read_text(), str(TASK), list(overrides) + [f"run.seed={seed}"])
+    env = ServoEnv(cfg, str(TASK))
+    try:
+        step = env.reset(seed=seed)
+        poses, joints = [env.task.wMo @ step.camera_pose], [step.joint_positions]
+        for twist in twists:
+            step = env.step(twist)
+            poses.append(env.task.wMo @ step.camera_pose)
+            joints.append(step.joint_positions)
+        return np.array(poses), np.array(joints), (env.intrinsics, env.lens)
+    finally:
+        env.close()
+
+
+class Client:
+    """The test's ROS side: collects what the sim publishes, sends twists, calls reset."""
+
+    def __init__(self, domain_id: int):
+        rclpy = network.import_rclpy(domain_id=domain_id)
+        network.init()
+        from geometry_msgs.msg import TransformStamped, TwistStamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import CameraInfo, Image, JointState
+        from std_srvs.srv import Trigger
+
+        from vsrl.ros import topics
+
+        self.rclpy, self.Trigger = rclpy, Trigger
+        self.node = rclpy.create_node(f"vsrl_test_client_{domain_id}")
+        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.got = {name: [] for name in ("image", "info", "joints", "pose", "clock")}
+        for name, kind, topic in (("image", Image, topics.IMAGE), ("info", CameraInfo, topics.CAMERA_INFO),
+                                  ("joints", JointState, topics.JOINT_STATES),
+                                  ("pose", TransformStamped, topics.CAMERA_POSE)):
+            self.node.create_subscription(kind, topic, self.got[name].append, latched)
+        self.node.create_subscription(Clock, topics.CLOCK, self.got["clock"].append, 10)
+        self.pub = self.node.create_publisher(TwistStamped, topics.TWIST_COMMAND, 10)
+        self.reset_client = self.node.create_client(Trigger, topics.SIM_RESET)
+        #: the twists the sim applied since its start (a refused one as zero), in order.
+        self.sent = []
+
+    def spin_until(self, predicate, timeout=60.0):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, {k: len(v) for k, v in self.got.items()}
+            assert self.sim.poll() is None, self.sim.communicate()[0]
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+
+    def counts_reach(self, n):
+        return lambda: all(len(self.got[k]) >= n for k in ("image", "info", "joints", "pose"))
+
+    def send(self, twist):
+        from vsrl.ros import messages, topics
+
+        self.pub.publish(messages.twist_msg(twist, topics.OPTICAL_FRAME, 0.0))
+        applied = np.asarray(twist, dtype=float)
+        self.sent.append(applied if np.all(np.isfinite(applied)) else np.zeros(6))
+
+    def close(self):
+        self.node.destroy_node()
+        network.shutdown()
+
+
+@pytest.fixture(scope="module")
+def sim():
+    domain_id = unique_domain_id()
+    argv = [sys.executable, "-m", "vsrl.ros", "sim", str(TASK), "--seed", str(SEED),
+            "--domain-id", str(domain_id)]
+    for item in OVERRIDES:
+        argv += ["--set", item]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=network.subprocess_environment(domain_id))
+    client = Client(domain_id)
+    client.sim = proc
+    try:
+        yield proc, client
+    finally:
+        client.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_lockstep_twists_reproduce_servo_env(sim):
+    from vsrl.ros import messages
+
+    proc, client = sim
+    client.spin_until(client.counts_reach(1))  # the reset observation (latched)
+    n0 = len(client.got["pose"])  # 1 unless another test of this file ran first here
+    for k, twist in enumerate(TWISTS, start=1):
+        client.send(twist)
+        client.spin_until(client.counts_reach(n0 + k))
+    n = n0 + len(TWISTS)
+    assert {k: len(v) for k, v in client.got.items() if k != "clock"} == {
+        "image": n, "info": n, "joints": n, "pose": n}  # N twists: N + 1 observations
+    if n0 == 1:  # the whole episode, from its reset observation
+        expected, joints, (intrinsics, lens) = _in_process_poses(OVERRIDES, SEED, client.sent)
+        got = np.array([messages.transform_matrix(m) for m in client.got["pose"]])
+        np.testing.assert_allclose(got, expected, atol=1e-9, rtol=0)
+        np.testing.assert_allclose([m.position for m in client.got["joints"]], joints, atol=1e-12,
+                                   rtol=0)
+    else:
+        expected, joints, (intrinsics, lens) = _in_process_poses(OVERRIDES, SEED, [])
+    # stamps: sim time, one control period (1 s) per command; /clock agrees
+    stamps = [messages.seconds(m.header.stamp) for m in client.got["image"]][-len(TWISTS):]
+    assert np.diff(stamps).tolist() == [1.0] * (len(TWISTS) - 1)
+    assert [messages.seconds(c.clock) for c in client.got["clock"]][-len(TWISTS):] == stamps
+    image = messages.image_array(client.got["image"][-1], expect_size=(640, 480))
+    assert image.shape == (480, 640, 3) and image.std() > 0  # rendered despite exact features
+    assert client.got["image"][-1].header.frame_id == "wrist_camera_optical_frame"
+    assert client.got["pose"][-1].child_frame_id == "wrist_camera_optical_frame"
+    assert messages.camera_model(client.got["info"][-1]) == (intrinsics, lens)
+    assert client.got["joints"][-1].name[0] == "shoulder_pan_joint"
+    assert violations(proc.pid) == []
+    import os
+
+    assert violations(os.getpid()) == []
+
+
+def test_refused_command_is_a_zero_twist_and_reset_returns_to_start(sim):
+    from vsrl.ros import messages
+
+    proc, client = sim
+    client.spin_until(client.counts_reach(1))
+    n = len(client.got["pose"])
+    client.send([float("nan"), 0, 0, 0, 0, 0])
+    client.spin_until(client.counts_reach(n + 1))
+    # refused: the iteration ran with a zero twist instead (the arm settles a little)
+    expected, _, _ = _in_process_poses(OVERRIDES, SEED, client.sent)
+    np.testing.assert_allclose(messages.transform_matrix(client.got["pose"][-1]), expected[-1],
+                               atol=1e-9, rtol=0)
+    assert client.reset_client.wait_for_service(timeout_sec=30)
+    future = client.reset_client.call_async(client.Trigger.Request())
+    client.spin_until(future.done)
+    assert future.result().success
+    client.sent.clear()  # a new episode
+    client.spin_until(client.counts_reach(n + 2))
+    start, _, _ = _in_process_poses(OVERRIDES, SEED, [])
+    np.testing.assert_allclose(messages.transform_matrix(client.got["pose"][-1]), start[0],
+                               atol=1e-9, rtol=0)
+
+
+def test_sigterm_ends_the_sim_cleanly(sim):
+    proc, client = sim
+    client.spin_until(client.counts_reach(1))
+    assert violations(proc.pid) == []
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out
+    assert "stopping on SIGTERM" in out and "Traceback" not in out, out

@@ -1,0 +1,46 @@
+"""`python -m vsrl.ros COMMAND ...` (also `vsrl ros COMMAND ...`): vsrl over ROS 2 (docs/ros.md).
+
+    python -m vsrl.ros sim TASK.toml [--mode lockstep|realtime] [--set K=V] [--seed N] [--network]
+
+Every command loads vsrl's loopback-only DDS profile (vsrl/ros/network.py) before rclpy starts,
+unless ``--network`` is given. Exit codes: 0 stopped cleanly (Ctrl-C / SIGTERM), 2 bad input;
+a command's own codes otherwise.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+
+#: command -> (module with main(argv), summary).
+COMMANDS = {
+    "sim": ("vsrl.ros.sim_node", "a task's scene as a ROS 2 robot (image, camera_info, joints, "
+                                 "pose; takes optical-frame twists)"),
+}
+#: commands added by later parts (vsrl ros servo, vsrl ros bench) register here if present.
+for _name, _module, _summary in (
+        ("servo", "vsrl.ros.servo_node", "any vsrl controller as a ROS 2 node"),):
+    if importlib.util.find_spec(_module) is not None:
+        COMMANDS[_name] = (_module, _summary)
+
+
+def usage() -> str:
+    lines = ["usage: python -m vsrl.ros COMMAND [ARGS ...]", "", "commands:"]
+    lines += [f"  {name:<6} {summary}" for name, (_, summary) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] in (["-h"], ["--help"], []):
+        print(usage(), file=sys.stdout if argv else sys.stderr)
+        return 0 if argv else 2
+    if argv[0] not in COMMANDS:
+        print(f"{usage()}\n\nerror: unknown command {argv[0]!r}", file=sys.stderr)
+        return 2
+    return importlib.import_module(COMMANDS[argv[0]][0]).main(argv[1:])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
