@@ -197,6 +197,10 @@ PARAMETERS = {  # name -> default (types follow the defaults)
 }
 
 
+#: s an image waits for the joint states of its stamp (they come on another topic).
+JOINTS_GRACE = 0.25
+
+
 def _key(stamp) -> tuple[int, int]:
     return (int(stamp.sec), int(stamp.nanosec))
 
@@ -246,6 +250,7 @@ class ServoNode:
         self._images: dict = {}  # stamp -> Image waiting for its pose
         self._poses: dict = {}  # stamp -> wMc (4, 4)
         self._joints: dict = {}  # stamp -> (q, qd)
+        self._joints_seen = False
         self._info = None  # the latest CameraInfo
         self._info_warned = False
         self.started = time.monotonic()
@@ -271,6 +276,8 @@ class ServoNode:
     def _on_joints(self, msg) -> None:
         self._joints[_key(msg.header.stamp)] = (np.array(msg.position), np.array(msg.velocity))
         self._trim(self._joints)
+        self._joints_seen = True
+        self._drain()
 
     def _on_pose(self, msg) -> None:
         self._poses[_key(msg.header.stamp)] = self._msgs.transform_matrix(msg)
@@ -278,7 +285,7 @@ class ServoNode:
         self._drain()
 
     def _on_image(self, msg) -> None:
-        self._images[_key(msg.header.stamp)] = msg
+        self._images[_key(msg.header.stamp)] = (msg, time.monotonic())
         self._trim(self._images)
         self._drain()
 
@@ -288,13 +295,21 @@ class ServoNode:
             del buffer[key]
 
     def _drain(self) -> None:
-        """Process the waiting images, oldest first, whose pose is there (if one is needed)."""
+        """Process the waiting images, oldest first, whose pose is there (if one is needed).
+
+        Topics arrive in no set order, so an image also waits up to ``JOINTS_GRACE`` s for the
+        joint states of its stamp once the robot publishes any (trajectory.csv's q, qd; NaN
+        without them)."""
         for key in sorted(self._images):
             if self.done:
                 return
             if self.use_pose and key not in self._poses:
                 return
-            msg = self._images.pop(key)
+            msg, arrived = self._images[key]
+            if (self._joints_seen and key not in self._joints
+                    and time.monotonic() - arrived < JOINTS_GRACE):
+                return
+            del self._images[key]
             self._process(msg, key)
 
     def _reject(self, msg, why: str) -> None:
@@ -349,6 +364,7 @@ class ServoNode:
     def _watchdog(self) -> None:
         if self.done:
             return
+        self._drain()  # images that waited out JOINTS_GRACE
         now = time.monotonic()
         p = self.params
         if self.last_image is None:
