@@ -20,8 +20,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from loopback_sockets import sockets_of, unique_domain_id, violations  # noqa: E402
-from vsrl.ros import network  # noqa: E402
+from loopback_sockets import sockets_of, unique_domain_id, violations
+
+from vsrl.ros import network
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "tasks" / "6_1_1_ideal_qlearning.toml"

@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import signal
 import sys
 import time
@@ -97,7 +96,7 @@ class RemoteServo:
     """
 
     def __init__(self, ep, seed: int | None):
-        from vsrl.telemetry import Trajectory  # noqa: PLC0415
+        from vsrl.telemetry import Trajectory
 
         self.ep, self.env, self.controller = ep, ep.env, ep.controller
         self.seed = seed
@@ -117,8 +116,8 @@ class RemoteServo:
                        joint_positions=None, joint_velocities=None) -> np.ndarray:
         """Measure one image (H, W, 3) uint8 (pose oMc (4, 4) in frame o or None; joints (J,)
         or None), compute, record; the twist (6,) [m/s, rad/s] to publish (zero once over)."""
-        from vsrl.servo.episode import NO_COMMAND, NO_STATE  # noqa: PLC0415
-        from vsrl.sim import poses  # noqa: PLC0415
+        from vsrl.servo.episode import NO_COMMAND, NO_STATE
+        from vsrl.sim import poses
 
         if self.status is not None:
             return np.zeros(6)
@@ -157,9 +156,9 @@ class RemoteServo:
 
     def write(self, out: Path, figures: bool, extra: dict) -> dict:
         """trajectory.csv, summary.json (the keys of vsrl.run's, plus ``extra``) and figures/."""
-        from vsrl import telemetry  # noqa: PLC0415
-        from vsrl.servo import registry  # noqa: PLC0415
-        from vsrl.servo.task_run import start_record  # noqa: PLC0415
+        from vsrl import telemetry
+        from vsrl.servo import registry
+        from vsrl.servo.task_run import start_record
 
         cfg, env, traj = self.env.config, self.env, self.traj
         status = self.status or INTERRUPTED
@@ -173,7 +172,7 @@ class RemoteServo:
                    "output_dir": str(out), **self.ep.notes, **extra})
         telemetry.write_summary_json(summary, out / "summary.json")
         if figures and len(traj) > 0:
-            from vsrl.telemetry.plots import make_figures  # noqa: PLC0415
+            from vsrl.telemetry.plots import make_figures
 
             make_figures(traj, out / "figures", image_size=(cfg.scene.width, cfg.scene.height),
                          desired_uv=env.uv_desired, areas_px=env.areas_px(), dt=cfg.scene.control_dt)
@@ -210,13 +209,13 @@ class ServoNode:
 
     def __init__(self, servo: RemoteServo, use_pose: bool, overrides: dict | None = None,
                  node_name: str = "vsrl_servo"):
-        import rclpy  # noqa: PLC0415 - initialised by network.init (see main)
-        from geometry_msgs.msg import PolygonStamped, TransformStamped, TwistStamped  # noqa: PLC0415
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
-        from sensor_msgs.msg import CameraInfo, Image, JointState  # noqa: PLC0415
-        from std_msgs.msg import Float64, String  # noqa: PLC0415
+        import rclpy
+        from geometry_msgs.msg import PolygonStamped, TransformStamped, TwistStamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import CameraInfo, Image, JointState
+        from std_msgs.msg import Float64, String
 
-        from vsrl.ros import messages  # noqa: PLC0415
+        from vsrl.ros import messages
 
         self._rclpy, self._msgs, self._Float64, self._String = rclpy, messages, Float64, String
         self.servo, self.use_pose = servo, use_pose
@@ -422,7 +421,7 @@ def parse_args(argv):
 
 
 def _load(args):
-    from vsrl.servo.config import ConfigError, load_text  # noqa: PLC0415
+    from vsrl.servo.config import ConfigError, load_text
 
     if not args.task.is_file():
         raise BadInput(f"{args.task}: task config not found")
@@ -447,9 +446,9 @@ def _load(args):
 
 
 def _out_dir(args, cfg) -> Path:
-    import datetime as _dt  # noqa: PLC0415
+    import datetime as _dt
 
-    from vsrl.run import REPO_ROOT  # noqa: PLC0415
+    from vsrl.run import REPO_ROOT
 
     out = args.out or (REPO_ROOT / "logs" / cfg.task.name
                        / _dt.datetime.now().strftime("ros-%Y%m%d-%H%M%S-%f"))
@@ -480,13 +479,13 @@ def main(argv=None) -> int:
 
 
 def _run(cfg, args, out: Path, ros_args: list) -> int:
-    import torch  # noqa: PLC0415
+    import torch
 
-    from vsrl.servo.build import build_episode  # noqa: PLC0415
-    from vsrl.servo.config import ConfigError  # noqa: PLC0415
-    from vsrl.servo.task_run import write_config  # noqa: PLC0415
-    from vsrl.sim.assets import AssetError  # noqa: PLC0415
-    from vsrl.sim.plants import PlantError  # noqa: PLC0415
+    from vsrl.servo.build import build_episode
+    from vsrl.servo.config import ConfigError
+    from vsrl.servo.task_run import write_config
+    from vsrl.sim.assets import AssetError
+    from vsrl.sim.plants import PlantError
 
     torch.set_num_threads(1)
     write_config(cfg, out)
@@ -496,14 +495,14 @@ def _run(cfg, args, out: Path, ros_args: list) -> int:
         raise BadInput(str(err)) from None
     stop: list = []
 
-    def on_signal(signum, frame):  # noqa: ARG001 - signal handler signature
+    def on_signal(signum, frame):
         stop.append(signum)
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     rclpy = network.import_rclpy(network=args.network, domain_id=args.domain_id)
-    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - after network.configure
-    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     network.init(args=["vsrl_servo", *ros_args], network=args.network, domain_id=args.domain_id,
                  signal_handler_options=SignalHandlerOptions.NO)
