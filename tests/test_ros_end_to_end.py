@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "tasks" / "6_1_1_ideal_qlearning.toml"
 #: IBVS at lambda = 0.05 converges from Table 1's start in ~120 iterations (0.008, the paper's,
 #: takes thousands; 0.065 and above halt the arm at a singularity on the first step).
-SETTINGS = ["--set", 'controller.kind="ibvs"', "--set", 'features.source="exact"',
-            "--set", "ibvs.lam=0.05", "--set", 'run.rerun="off"', "--seed", "0"]
+SETTINGS = ["--set", 'controller.kind="ibvs"', "--set", "ibvs.lam=0.05",
+            "--set", 'run.rerun="off"', "--seed", "0"]
 
 
 def _csv(path: Path) -> dict:
@@ -49,20 +49,25 @@ def _sample_sockets(procs, seen: dict, bad: list) -> None:
         seen[name] |= {s.protocol for s in held}
 
 
-def test_ros_pair_reproduces_vsrl_run(tmp_path):
+@pytest.mark.parametrize("source", ["exact", "pixels"])
+def test_ros_pair_reproduces_vsrl_run(tmp_path, source):
+    """exact: the projection at the pose the sim publishes; pixels: blobs in the rendered
+    image that crossed DDS (6.1.1's true depth still reads the published pose)."""
     from vsrl import run as vsrl_run
 
+    settings = [*SETTINGS, "--set", f'features.source="{source}"']
+
     ref_dir = tmp_path / "inproc"
-    assert vsrl_run.main([str(TASK), *SETTINGS, "--out", str(ref_dir), "--no-figures",
+    assert vsrl_run.main([str(TASK), *settings, "--out", str(ref_dir), "--no-figures",
                           "--quiet"]) == 0
     ref = json.loads((ref_dir / "summary.json").read_text())
 
     env = network.subprocess_environment(unique_domain_id())
     ros_dir = tmp_path / "ros"
-    sim = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "sim", str(TASK), *SETTINGS],
+    sim = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "sim", str(TASK), *settings],
                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True)
-    servo = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "servo", str(TASK), *SETTINGS,
+    servo = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "servo", str(TASK), *settings,
                               "--out", str(ros_dir), "--no-figures", "--first-image-timeout", "60"],
                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                              text=True)
