@@ -56,8 +56,10 @@ class Client:
     """The test's ROS side: collects what the sim publishes, sends twists, calls reset."""
 
     def __init__(self, domain_id: int):
-        rclpy = network.import_rclpy(domain_id=domain_id)
-        network.init()
+        rclpy = network.import_rclpy()
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = network.new_context(domain_id)  # its own: each test's sim has a domain
         from geometry_msgs.msg import TransformStamped, TwistStamped
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
@@ -67,7 +69,9 @@ class Client:
         from vsrl.ros import topics
 
         self.rclpy, self.Trigger = rclpy, Trigger
-        self.node = rclpy.create_node(f"vsrl_test_client_{domain_id}")
+        self.node = rclpy.create_node(f"vsrl_test_client_{domain_id}", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
         latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.got = {name: [] for name in ("image", "info", "joints", "pose", "clock")}
@@ -86,7 +90,7 @@ class Client:
         while not predicate():
             assert time.monotonic() < deadline, {k: len(v) for k, v in self.got.items()}
             assert self.sim.poll() is None, self.sim.communicate()[0]
-            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.05)
 
     def counts_reach(self, n):
         return lambda: all(len(self.got[k]) >= n for k in ("image", "info", "joints", "pose"))
@@ -99,8 +103,9 @@ class Client:
         self.sent.append(applied if np.all(np.isfinite(applied)) else np.zeros(6))
 
     def close(self):
+        self.executor.shutdown()
         self.node.destroy_node()
-        network.shutdown()
+        self.context.try_shutdown()
 
 
 @pytest.fixture(scope="module")
@@ -190,3 +195,47 @@ def test_sigterm_ends_the_sim_cleanly(sim):
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, out
     assert "stopping on SIGTERM" in out and "Traceback" not in out, out
+
+
+def test_realtime_holds_commands_and_halts_when_they_stop():
+    """realtime: the latest command moves the camera each control period; once commands stop,
+    the sim logs that it halts and the camera comes to rest. (No timing is asserted: the
+    client sends until it sees motion, then waits until the camera rests.)"""
+    from vsrl.ros import messages
+
+    domain_id = unique_domain_id()
+    argv = [sys.executable, "-m", "vsrl.ros", "sim", str(TASK), "--seed", str(SEED), "--mode",
+            "realtime", "--domain-id", str(domain_id), "--set", "scene.control_dt=0.1",
+            "--command-timeout", "0.3", "--encoding", "mono8"]
+    for item in OVERRIDES:
+        argv += ["--set", item]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=network.subprocess_environment(domain_id))
+    client = Client(domain_id)
+    client.sim = proc
+    try:
+        client.spin_until(client.counts_reach(1))
+        start = messages.transform_matrix(client.got["pose"][0])
+
+        def moved():
+            client.send([0.0, 0.0, 0.05, 0.0, 0.0, 0.0])
+            return np.abs(messages.transform_matrix(client.got["pose"][-1]) - start).max() > 1e-3
+
+        client.spin_until(moved)
+
+        def resting():
+            poses = [messages.transform_matrix(m) for m in client.got["pose"][-3:]]
+            return np.abs(poses[-1] - poses[0]).max() < 1e-6
+
+        client.spin_until(resting)
+        assert client.got["image"][-1].encoding == "mono8"
+        assert violations(proc.pid) == []
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode == 0, out
+        assert "halting the camera" in out, out
+    finally:
+        client.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

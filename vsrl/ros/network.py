@@ -152,6 +152,22 @@ def init(args=None, network: bool = False, domain_id: int | None = None, **init_
     return get_default_context()
 
 
+def new_context(domain_id: int | None = None, network: bool = False, args=None):
+    """A fresh, initialised rclpy Context of its own (not the default one) on ``domain_id``,
+    with the loopback profile in force: for a process that talks to several domains (a test
+    client per sim), or that must not share rclpy's global state. Create nodes with
+    ``context=`` it and spin them with an executor of it; end it with ``context.try_shutdown()``.
+    """
+    rclpy = import_rclpy(network=network)
+    from rclpy.context import Context  # noqa: PLC0415
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+
+    context = Context()
+    rclpy.init(args=args, context=context, domain_id=domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
+    return context
+
+
 def shutdown() -> None:
     """``rclpy.shutdown`` if rclpy is initialised (safe to call twice, or when never started)."""
     rclpy = sys.modules.get("rclpy")
