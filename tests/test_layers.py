@@ -19,7 +19,7 @@ ALLOWED = {
     "servo": {"util", "vision", "sim", "control", "telemetry"},
     "rl": {"util", "vision", "sim", "control", "servo"},
     "experiments": {"util", "vision", "sim", "control", "telemetry", "servo", "rl"},
-    "bench": {"util", "vision", "sim", "control", "telemetry", "servo", "rl", "experiments"},
+    "bench": {"util", "vision", "sim", "control", "telemetry", "servo", "rl", "experiments", "ros"},
     "ros": {"util", "vision", "sim", "control", "telemetry", "servo", "rl"},
 }
 

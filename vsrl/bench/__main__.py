@@ -1,7 +1,7 @@
-"""`python -m vsrl.bench loop|learning|timebase|micro|controllers|render|peers|random-actions|vector
+"""`python -m vsrl.bench loop|learning|timebase|micro|controllers|render|peers|random-actions|vector|ros
 [options]`; see `vsrl.bench.loop`, `vsrl.bench.learning`, `vsrl.bench.timebase`, `vsrl.bench.micro`,
 `vsrl.experiments.controller_bench`, `vsrl.bench.render`, `vsrl.bench.peers`,
-`vsrl.bench.random_actions` and `vsrl.bench.vector`."""
+`vsrl.bench.random_actions`, `vsrl.bench.vector` and `vsrl.bench.ros_loop`."""
 
 from __future__ import annotations
 
@@ -72,6 +72,10 @@ def main(argv=None) -> int:
         from .random_actions import main as random_actions_main
 
         return random_actions_main(argv[1:])
+    if argv[:1] == ["ros"]:
+        from .ros_loop import main as ros_main
+
+        return ros_main(argv[1:])
     if argv[:1] == ["vector"]:
         from .vector import main as vector_main
 

@@ -1,0 +1,370 @@
+"""`vsrl bench ros`: what ROS 2 adds to one control iteration (docs/bench/ros.md).
+
+Two loops of the same task, seed and image size, in one run:
+
+- in-process: ``vsrl.run``'s loop (:func:`vsrl.servo.episode.run_episode` on the task's
+  ServoEnv and controller, recording off); the iteration time is the wall time between two
+  consecutive rows (the ``progress`` callback).
+- ROS lockstep: ``vsrl ros sim`` and ``vsrl ros servo`` in two processes over loopback DDS
+  (both through vsrl.ros.network's loopback profile); per iteration the sim steps, renders and
+  publishes, the servo measures, computes and answers with a twist. The iteration time is the
+  wall time between two consecutive ``/vsrl_servo/status`` messages (a 20-byte string the servo
+  publishes after each twist) seen by this process, a third, passive participant.
+
+Added per iteration = median ROS - median in-process [ms]. Every UDP/TCP socket of the sim and
+servo processes is read from /proc while they run and must be on 127.0.0.1 / ::1.
+
+Transports: ``udp`` is the project's loopback profile (UDPv4 on 127.0.0.1 only); ``shm`` adds
+Fast DDS's shared-memory transport (vsrl/ros/fastdds_loopback_shm.xml: segments in /dev/shm, no
+sockets of its own; UDPv4 on 127.0.0.1 stays for discovery), selected by ``VSRL_ROS_SHM=1``.
+
+``side_by_side(...)`` runs both loops on the same seed to the episode's end and draws their
+error norms and image trajectories (docs/ros_side_by_side.png).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .common import REPO_ROOT, load_task, machine, prepare_process
+
+TASK = REPO_ROOT / "tasks" / "6_1_1_ideal_qlearning.toml"
+#: IBVS from Table 1's start: lambda = 0.008 (the paper's) keeps it running for thousands of
+#: iterations, so every timed iteration is a mid-episode one.
+SETTINGS = ('controller.kind="ibvs"', 'run.rerun="off"', "run.figures=false")
+SIZES = ((640, 480), (177, 144))
+SOURCES = ("pixels", "exact")
+TRANSPORTS = ("udp", "shm")
+#: the first iterations (DDS matching, first renders, caches) are not timed.
+WARMUP = 5
+
+
+@dataclass
+class Row:
+    """Per-iteration medians [ms] of one configuration, and the ROS run's checks."""
+
+    size: tuple
+    source: str
+    transport: str
+    inprocess_ms: float
+    ros_ms: float
+    inprocess_p90_ms: float
+    ros_p90_ms: float
+    iterations: int
+    ros_iterations: int
+    sockets: int  # UDP/TCP sockets seen in the sim and servo processes (all loopback)
+    notes: list = field(default_factory=list)
+
+    @property
+    def added_ms(self) -> float:
+        return self.ros_ms - self.inprocess_ms
+
+
+def _overrides(size, source, extra=()) -> list[str]:
+    w, h = size
+    # The NN-RL grid is validated even for IBVS: 8 px cells (Section 7's) on a small image.
+    grid = ["rl.cell_px=8"] if w < 640 else []
+    return [*SETTINGS, f'features.source="{source}"', f"scene.width={w}", f"scene.height={h}",
+            *grid, *extra]
+
+
+# -- the in-process loop -------------------------------------------------------------------
+def inprocess_loop(task: Path, overrides: list[str], seed: int, iterations: int):
+    """``vsrl.run``'s loop for ``iterations`` iterations: (per-iteration times [s], result)."""
+    from vsrl.servo.build import build_episode
+    from vsrl.servo.episode import run_episode
+
+    cfg = load_task(task, [*overrides, f"run.seed={seed}",
+                           f"controller.max_iterations={iterations}"])
+    ep = build_episode(cfg, str(task))
+    stamps: list[float] = []
+    try:
+        result = run_episode(ep.env, ep.controller, seed=seed,
+                             progress=lambda k, e, info: stamps.append(time.perf_counter()))
+    finally:
+        ep.close()
+    return np.diff(stamps), result
+
+
+# -- the ROS loop --------------------------------------------------------------------------
+def _loopback_hex(address: str) -> bool:
+    if len(address) == 8:  # IPv4, host byte order: 127.x.x.x ends in 7F
+        return address[6:8] == "7F"
+    return address in ("00000000000000000000000001000000",  # ::1
+                       ) or (address[:24] == "0000000000000000FFFF0000" and address[30:32] == "7F")
+
+
+def socket_addresses(pid: int) -> list[tuple[str, str, bool]]:
+    """(table, local address in /proc hex, loopback?) of every UDP/TCP socket of ``pid``."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    found = []
+    for table in ("udp", "udp6", "tcp", "tcp6"):
+        path = Path(f"/proc/{pid}/net/{table}")
+        if not path.exists():
+            continue
+        for line in path.read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[9] in inodes:
+                address = fields[1].split(":")[0]
+                found.append((table, address, _loopback_hex(address)))
+    return found
+
+
+class NetworkViolation(RuntimeError):
+    """A ROS process of the bench held a socket bound beyond loopback."""
+
+
+def _domain_id() -> int:
+    return (os.getpid() * 53) % 90 + 5
+
+
+def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
+             transport: str = "udp", out: Path | None = None, timeout: float = 300.0):
+    """The sim and servo nodes in two processes, lockstep, for ``iterations`` iterations:
+    (per-iteration times [s], number of sockets checked, the servo's output folder)."""
+    from vsrl.ros import network
+
+    domain = _domain_id()
+    env = network.subprocess_environment(domain)
+    env.pop("VSRL_ROS_SHM", None)
+    if transport == "shm":
+        env["VSRL_ROS_SHM"] = "1"
+    # The listener below (this process) stays on the UDP loopback profile: it only hears the
+    # small status strings, and discovery runs over UDP on 127.0.0.1 in both profiles.
+    settings = [arg for item in overrides for arg in ("--set", item)] + ["--seed", str(seed)]
+    out = Path(out or tempfile.mkdtemp(prefix="vsrl-bench-ros-"))
+    out.mkdir(parents=True, exist_ok=True)
+    servo = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "servo", str(task), *settings,
+                              "--max-iterations", str(iterations), "--out", str(out),
+                              "--no-figures", "--domain-id", str(domain), "--log-level", "WARNING"],
+                             cwd=REPO_ROOT, env=env, stdout=(out / "servo.log").open("w"),
+                             stderr=subprocess.STDOUT, text=True)
+    stamps: list[float] = []
+    checked, bad = 0, []
+    context = node = executor = None
+    sim = None
+    try:
+        rclpy = network.import_rclpy()
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+
+        from vsrl.ros.servo_node import STATUS
+
+        context = network.new_context(domain)
+        node = rclpy.create_node(f"vsrl_bench_{domain}", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        sub = node.create_subscription(
+            String, STATUS, lambda msg: stamps.append(time.perf_counter()),
+            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+        deadline = time.monotonic() + timeout
+        # The sim starts once this listener hears the servo (which waits for its first image),
+        # so that no iteration goes by before DDS has matched them.
+        while sub.get_publisher_count() == 0 and servo.poll() is None:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the servo node's status topic never matched")
+            executor.spin_once(timeout_sec=0.05)
+        sim = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "sim", str(task), *settings,
+                                "--domain-id", str(domain), "--log-level", "WARNING"],
+                               cwd=REPO_ROOT, env=env, stdout=(out / "sim.log").open("w"),
+                               stderr=subprocess.STDOUT, text=True)
+        next_check = 0.0
+        while servo.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() >= next_check:
+                next_check = time.monotonic() + 1.0
+                for proc in (sim, servo):
+                    try:
+                        held = socket_addresses(proc.pid)
+                    except (FileNotFoundError, ProcessLookupError):
+                        continue
+                    checked = max(checked, len(held))
+                    bad += [s for s in held if not s[2]]
+        for proc in (sim, servo):  # once more, the processes still up
+            if proc.poll() is None:
+                bad += [s for s in socket_addresses(proc.pid) if not s[2]]
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        if context is not None:
+            context.try_shutdown()
+        procs = [proc for proc in (servo, sim) if proc is not None]
+        for proc in procs:
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    if bad:
+        raise NetworkViolation(f"sockets beyond loopback: {bad}")
+    if servo.returncode not in (0, 3):
+        raise RuntimeError(f"servo node exited {servo.returncode}; logs in {out}:\n"
+                           + (out / "servo.log").read_text())
+    return np.diff(stamps), checked, out
+
+
+def measure(task: Path, size, source: str, transport: str, iterations: int, seed: int) -> Row:
+    overrides = _overrides(size, source)
+    t_in, result = inprocess_loop(task, overrides, seed, iterations)
+    t_ros, sockets, out = ros_loop(task, overrides, seed, iterations, transport)
+    summary = json.loads((out / "summary.json").read_text())
+    notes = []
+    if summary["status"] != result.status or abs(summary["iterations"] - result.iterations) > 1:
+        notes.append(f"ROS ended {summary['status']} after {summary['iterations']}, in-process "
+                     f"{result.status} after {result.iterations}")
+    t_in, t_ros = t_in[WARMUP:], t_ros[WARMUP:]
+    if len(t_in) == 0 or len(t_ros) == 0:
+        raise RuntimeError(f"too few iterations to time ({iterations}; {WARMUP} are warm-up)")
+    ms = lambda t, q: 1e3 * float(np.percentile(t, q))  # noqa: E731
+    return Row(size=tuple(size), source=source, transport=transport,
+               inprocess_ms=ms(t_in, 50), ros_ms=ms(t_ros, 50), inprocess_p90_ms=ms(t_in, 90),
+               ros_p90_ms=ms(t_ros, 90), iterations=len(t_in), ros_iterations=len(t_ros),
+               sockets=sockets, notes=notes)
+
+
+def format_rows(rows: list[Row]) -> str:
+    lines = [f"{'size':>9} {'features':>8} {'transport':>9} {'in-process':>10} {'ROS':>8} "
+             f"{'added':>8} {'in p90':>8} {'ROS p90':>8} {'timed':>6} {'sockets':>7}",
+             f"{'':>9} {'':>8} {'':>9} {'ms':>10} {'ms':>8} {'ms':>8} {'ms':>8} {'ms':>8}"]
+    for r in rows:
+        lines.append(f"{r.size[0]:>4} x {r.size[1]:<3} {r.source:>8} {r.transport:>9} "
+                     f"{r.inprocess_ms:>10.2f} {r.ros_ms:>8.2f} {r.added_ms:>8.2f} "
+                     f"{r.inprocess_p90_ms:>8.2f} {r.ros_p90_ms:>8.2f} {r.ros_iterations:>6} "
+                     f"{r.sockets:>7}" + ("  " + "; ".join(r.notes) if r.notes else ""))
+    return "\n".join(lines)
+
+
+# -- side by side ----------------------------------------------------------------------------
+SIDE_BY_SIDE = (  # (title, task, overrides)
+    ("IBVS, 6.1.1, exact features", REPO_ROOT / "tasks" / "6_1_1_ideal_qlearning.toml",
+     ('controller.kind="ibvs"', "ibvs.lam=0.05", 'features.source="exact"', 'run.rerun="off"')),
+    ("hybrid, 6.3", REPO_ROOT / "tasks" / "6_3_hybrid.toml", ('run.rerun="off"',)),
+)
+
+
+def _csv(path: Path) -> dict:
+    rows = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    return {name: np.atleast_1d(rows[name]) for name in rows.dtype.names}
+
+
+def side_by_side(figure: Path, seed: int = 0, workdir: Path | None = None,
+                 cases=SIDE_BY_SIDE) -> list[dict]:
+    """Run each case with ``vsrl.run`` and over ROS (lockstep, same seed, to the episode's
+    end) and draw error norm and image trajectories side by side into ``figure`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vsrl import run as vsrl_run
+
+    workdir = Path(workdir or tempfile.mkdtemp(prefix="vsrl-ros-side-"))
+    fig, axes = plt.subplots(len(cases), 2, figsize=(11, 4.2 * len(cases)), squeeze=False)
+    results = []
+    for row, (title, task, overrides) in enumerate(cases):
+        ref = workdir / f"inproc{row}"
+        settings = [arg for item in overrides for arg in ("--set", item)]
+        vsrl_run.main([str(task), *settings, "--seed", str(seed), "--out", str(ref),
+                       "--no-figures", "--quiet"])
+        cfg = load_task(task, list(overrides))
+        _, _, ros = ros_loop(task, list(overrides), seed, cfg.controller.max_iterations,
+                             out=workdir / f"ros{row}", timeout=1800.0)
+        a, b = _csv(ref / "trajectory.csv"), _csv(ros / "trajectory.csv")
+        sa = json.loads((ref / "summary.json").read_text())
+        sb = json.loads((ros / "summary.json").read_text())
+        results.append({"case": title, "inprocess": (sa["status"], sa["iterations"]),
+                        "ros": (sb["status"], sb["iterations"])})
+        ax = axes[row][0]
+        ax.plot(a["iteration"], a["error_norm"], lw=2.5, color="0.7",
+                label=f"vsrl.run: {sa['status']}, {sa['iterations']} it.")
+        ax.plot(b["iteration"], b["error_norm"], lw=1.0, color="C3", ls="--",
+                label=f"ROS lockstep: {sb['status']}, {sb['iterations']} it.")
+        ax.set(xlabel="iteration", ylabel="|s - s*| [px]", title=f"{title}: error norm (Eq 1)")
+        ax.set_yscale("log")
+        ax.legend()
+        ax = axes[row][1]
+        n_points = sum(1 for name in a if name.startswith("u") and name[1:].isdigit())
+        for i in range(n_points):
+            ax.plot(a[f"u{i}"], a[f"v{i}"], lw=2.5, color="0.7",
+                    label="vsrl.run" if i == 0 else None)
+            ax.plot(b[f"u{i}"], b[f"v{i}"], lw=1.0, color="C3", ls="--",
+                    label="ROS lockstep" if i == 0 else None)
+        w, h = cfg.scene.width, cfg.scene.height
+        ax.set(xlim=(0, w), ylim=(h, 0), aspect="equal", xlabel="u [px]", ylabel="v [px]",
+               title=f"{title}: image trajectories")
+        ax.legend()
+    fig.suptitle(f"in-process vsrl.run vs vsrl ros sim + vsrl ros servo (lockstep, seed {seed})")
+    fig.tight_layout()
+    figure.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(figure, dpi=90)
+    plt.close(fig)
+    return results
+
+
+# -- command line ------------------------------------------------------------------------------
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m vsrl.bench ros", description=__doc__.split("\n")[0])
+    p.add_argument("--task", type=Path, default=TASK)
+    p.add_argument("--iterations", type=int, default=200, help="iterations per loop")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sizes", default="640x480,177x144")
+    p.add_argument("--sources", default="pixels,exact", help="features.source values")
+    p.add_argument("--transports", default="udp,shm")
+    p.add_argument("--side-by-side", type=Path, metavar="PNG",
+                   help="instead: draw vsrl.run and the ROS pair side by side (IBVS 6.1.1 "
+                        "exact, hybrid 6.3) into this PNG")
+    p.add_argument("--json", type=Path, help="also write the rows as JSON here")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    prepare_process(1)
+    if args.side_by_side:
+        for r in side_by_side(args.side_by_side, seed=args.seed):
+            print(f"{r['case']}: vsrl.run {r['inprocess']}, ROS {r['ros']}")
+        print(f"figure: {args.side_by_side}")
+        return 0
+    sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
+    rows = []
+    print(f"ros bench: {args.task.name}, IBVS, {args.iterations} iterations per loop "
+          f"({WARMUP} warm-up not timed), seed {args.seed}\nmachine: {machine()}")
+    for source in args.sources.split(","):
+        for size in sizes:
+            for transport in args.transports.split(","):
+                rows.append(measure(args.task, size, source, transport, args.iterations, args.seed))
+                print(format_rows(rows[-1:]).splitlines()[-1], flush=True)
+    print()
+    print(format_rows(rows))
+    print("added = ROS median - in-process median; target <= 3 ms at 640 x 480")
+    if args.json:
+        args.json.write_text(json.dumps([{**r.__dict__, "added_ms": r.added_ms} for r in rows],
+                                        indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
