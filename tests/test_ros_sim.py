@@ -239,3 +239,19 @@ def test_realtime_holds_commands_and_halts_when_they_stop():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+@pytest.mark.parametrize("key, value", [("controller.no_such_key", "1"), ("scene.width", "-3")])
+def test_bad_config_exits_2_before_any_node(key, value, capsys):
+    """A config error is reported like vsrl.run's (exit 2, the key named) before rclpy starts."""
+    from vsrl.ros.sim_node import main
+
+    assert main([str(TASK), "--set", f"{key}={value}"]) == 2
+    assert key.split(".")[-1] in capsys.readouterr().err
+
+
+def test_missing_task_exits_2(capsys):
+    from vsrl.ros.sim_node import main
+
+    assert main([str(ROOT / "tasks" / "no_such_task.toml")]) == 2
+    assert "not found" in capsys.readouterr().err
