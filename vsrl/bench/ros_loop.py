@@ -14,9 +14,10 @@ Two loops of the same task, seed and image size, in one run:
 Added per iteration = median ROS - median in-process [ms]. Every UDP/TCP socket of the sim and
 servo processes is read from /proc while they run and must be on 127.0.0.1 / ::1.
 
-Transports: ``udp`` is the project's loopback profile (UDPv4 on 127.0.0.1 only); ``shm`` adds
-Fast DDS's shared-memory transport (vsrl/ros/fastdds_loopback_shm.xml: segments in /dev/shm, no
-sockets of its own; UDPv4 on 127.0.0.1 stays for discovery), selected by ``VSRL_ROS_SHM=1``.
+Transports: ``shm`` is the project's loopback profile (vsrl/ros/fastdds_loopback.xml: Fast DDS's
+shared-memory transport, segments in /dev/shm and no sockets of its own, with UDPv4 on 127.0.0.1
+for discovery); ``udp`` is vsrl/ros/fastdds_loopback_udp.xml, UDPv4 on 127.0.0.1 only, selected
+by ``VSRL_ROS_TRANSPORT=udp`` (vsrl.ros.network.profile_for).
 
 ``side_by_side(...)`` runs both loops on the same seed to the episode's end and draws their
 error norms and image trajectories (docs/ros_side_by_side.png).
@@ -44,7 +45,7 @@ TASK = REPO_ROOT / "tasks" / "6_1_1_ideal_qlearning.toml"
 SETTINGS = ('controller.kind="ibvs"', 'run.rerun="off"', "run.figures=false")
 SIZES = ((640, 480), (177, 144))
 SOURCES = ("pixels", "exact")
-TRANSPORTS = ("udp", "shm")
+TRANSPORTS = ("shm", "udp")
 #: the first iterations (DDS matching, first renders, caches) are not timed.
 WARMUP = 5
 
@@ -136,17 +137,18 @@ def _domain_id() -> int:
 
 
 def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
-             transport: str = "udp", out: Path | None = None, timeout: float = 300.0):
+             transport: str = "shm", out: Path | None = None, timeout: float = 300.0):
     """The sim and servo nodes in two processes, lockstep, for ``iterations`` iterations:
     (per-iteration times [s], number of sockets checked, the servo's output folder)."""
     from vsrl.ros import network
 
     domain = _domain_id()
-    env = network.subprocess_environment(domain)
-    env.pop("VSRL_ROS_SHM", None)
-    if transport == "shm":
-        env["VSRL_ROS_SHM"] = "1"
-    # The listener below (this process) stays on the UDP loopback profile: it only hears the
+    base = dict(os.environ)
+    base.pop(network.TRANSPORT_VARIABLE, None)
+    if transport == "udp":
+        base[network.TRANSPORT_VARIABLE] = "udp"
+    env = network.subprocess_environment(domain, base=base)
+    # The listener below (this process) keeps this process's profile: it only hears the
     # small status strings, and discovery runs over UDP on 127.0.0.1 in both profiles.
     settings = [arg for item in overrides for arg in ("--set", item)] + ["--seed", str(seed)]
     out = Path(out or tempfile.mkdtemp(prefix="vsrl-bench-ros-"))
@@ -332,7 +334,7 @@ def parse_args(argv):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sizes", default="640x480,177x144")
     p.add_argument("--sources", default="pixels,exact", help="features.source values")
-    p.add_argument("--transports", default="udp,shm")
+    p.add_argument("--transports", default="shm,udp")
     p.add_argument("--side-by-side", type=Path, metavar="PNG",
                    help="instead: draw vsrl.run and the ROS pair side by side (IBVS 6.1.1 "
                         "exact, hybrid 6.3) into this PNG")

@@ -38,6 +38,19 @@ log = logging.getLogger(__name__)
 #: the committed loopback-only Fast DDS profile (package data, ships in the wheel).
 PROFILE = Path(__file__).resolve().with_name("fastdds_loopback.xml")
 
+#: the same without shared memory (UDPv4 on 127.0.0.1 only), chosen by VSRL_ROS_TRANSPORT=udp:
+#: for comparison (vsrl bench ros) and hosts where /dev/shm is unusable.
+UDP_PROFILE = PROFILE.with_name("fastdds_loopback_udp.xml")
+TRANSPORT_VARIABLE = "VSRL_ROS_TRANSPORT"
+
+
+def profile_for(environ=None) -> Path:
+    """The loopback profile ``environ`` (default ``os.environ``) asks for: PROFILE (shared
+    memory + UDPv4 on 127.0.0.1), or UDP_PROFILE when VSRL_ROS_TRANSPORT=udp."""
+    environ = os.environ if environ is None else environ
+    return UDP_PROFILE if environ.get(TRANSPORT_VARIABLE) == "udp" else PROFILE
+
+
 #: the middleware the profile is written for.
 RMW = "rmw_fastrtps_cpp"
 
@@ -51,14 +64,15 @@ class NetworkError(RuntimeError):
     """rclpy was initialised (a DDS participant may exist) without vsrl's loopback profile."""
 
 
-def loopback_environment(domain_id: int | None = None) -> dict[str, str]:
+def loopback_environment(domain_id: int | None = None, environ=None) -> dict[str, str]:
     """The variables a loopback-only vsrl ROS process needs, e.g. for a subprocess's ``env``.
 
     ``domain_id`` (0..101; DDS ports grow with it) keeps concurrent test runs apart: two
     processes only talk if their domain ids agree. None leaves ``ROS_DOMAIN_ID`` as it is.
+    ``environ`` (default ``os.environ``) chooses the profile (:func:`profile_for`).
     """
     env = {
-        "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE),
+        "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile_for(environ)),
         "RMW_IMPLEMENTATION": RMW,
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
     }
@@ -75,7 +89,7 @@ def subprocess_environment(domain_id: int | None = None, base: dict | None = Non
     env = dict(os.environ if base is None else base)
     for name in _OVERRIDING:
         env.pop(name, None)
-    env.update(loopback_environment(domain_id))
+    env.update(loopback_environment(domain_id, environ=env))
     return env
 
 
@@ -83,7 +97,7 @@ def is_loopback_configured(environ=None) -> bool:
     """True when ``environ`` (default ``os.environ``) loads vsrl's profile with Fast DDS."""
     environ = os.environ if environ is None else environ
     profile = environ.get("FASTRTPS_DEFAULT_PROFILES_FILE")
-    return (profile is not None and Path(profile).resolve() == PROFILE
+    return (profile is not None and Path(profile).resolve() == profile_for(environ)
             and environ.get("RMW_IMPLEMENTATION") == RMW
             and not any(environ.get(name) for name in _OVERRIDING))
 
@@ -122,7 +136,7 @@ def configure(network: bool = False, domain_id: int | None = None) -> None:
             f" RMW_IMPLEMENTATION={os.environ.get('RMW_IMPLEMENTATION')!r}): its DDS participant "
             "may listen on every interface. Import rclpy only through vsrl.ros.network.")
     previous = os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE")
-    if previous and Path(previous).resolve() != PROFILE:
+    if previous and Path(previous).resolve() != profile_for():
         log.warning("replacing FASTRTPS_DEFAULT_PROFILES_FILE=%s with vsrl's loopback profile "
                     "(use --network to keep your own)", previous)
     for name in _OVERRIDING:
