@@ -255,3 +255,27 @@ def test_missing_task_exits_2(capsys):
 
     assert main([str(ROOT / "tasks" / "no_such_task.toml")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_robot_keeps_obeying_after_the_episode_ends():
+    """Once ServoEnv's episode is over (here converged at once: a huge tolerance), commands
+    still move the camera, through the scene's physics; the status says the episode ended."""
+    from vsrl.ros.sim_node import SimRobot
+    from vsrl.servo.config import load_text
+    from vsrl.servo.env import ServoEnv
+
+    cfg = load_text(TASK.read_text(), str(TASK), OVERRIDES + ["controller.tolerance_px=1e9"])
+    env = ServoEnv(cfg, str(TASK))
+    try:
+        robot = SimRobot(env, seed=SEED)
+        first = robot.reset()
+        assert first.status == "converged" and first.time_s == 0.0
+        after = [robot.step(np.array([0.0, 0.0, 0.02, 0.0, 0.0, 0.0])) for _ in range(2)]
+        assert [s.status for s in after] == ["converged+", "converged+"]
+        assert [s.time_s for s in after] == [1.0, 2.0] and [s.iteration for s in after] == [2, 3]
+        # +z of the optical frame: the camera moved forward, towards the target
+        forward = first.world_camera[:3, 2]
+        assert (after[-1].world_camera[:3, 3] - first.world_camera[:3, 3]) @ forward > 0.02
+        assert after[-1].image.shape == (480, 640, 3)
+    finally:
+        env.close()
