@@ -359,10 +359,11 @@ def test_nan_infinite_and_too_fast_commands_are_refused_and_the_arm_stays(ros):
     sim.assert_loopback()
 
 
-def test_sim_killed_mid_run_the_servo_stops_with_a_zero_twist_and_the_restarted_sim_rests(
-        ros, tmp_path):
-    """Chosen behaviour: the servo does not resume on a restarted robot (a new episode, its
-    reset pose); its watchdog ends the run (stale_images, exit 3) with a zero twist."""
+def test_sim_killed_mid_run_and_restarted_the_servo_stops_with_a_zero_twist(ros, tmp_path):
+    """Chosen behaviour: the servo does not resume on a restarted robot (a new episode at its
+    reset pose, its clock back at 0): the image stamp that goes back ends the run
+    (robot_restarted, exit 3) with a zero twist, and the restarted arm stays at its start. (A
+    robot that stays down is the watchdog's stale_images, as in the dropped-images test.)"""
     from vsrl.ros import messages
 
     client, sim = ros["client"], ros["sim"]
@@ -370,7 +371,7 @@ def test_sim_killed_mid_run_the_servo_stops_with_a_zero_twist_and_the_restarted_
     start = messages.transform_matrix(client.got["pose"][-1])
     n = len(client.got["twist"])
     servo = Proc(["servo", str(TASK), *SETTINGS, "--no-figures", "--out", str(tmp_path),
-                  "--stale-timeout", "2"], ros["domain"])
+                  "--stale-timeout", "120"], ros["domain"])  # the restart comes well before
     ros["servos"].append(servo)
     # a few iterations of IBVS at the paper's gain (thousands to converge): mid-run
     client.spin_until(lambda: len(client.got["twist"]) >= n + 3, procs=[servo, sim])
@@ -378,20 +379,18 @@ def test_sim_killed_mid_run_the_servo_stops_with_a_zero_twist_and_the_restarted_
     sim.popen.kill()
     sim.wait()
     assert not _zero(client.got["twist"][-1])
-    rc = servo.wait(timeout=60)
-    assert rc == 3, servo.log
-    client.spin_for(0.3)
-    assert _zero(client.got["twist"][-1])
-    servo.expect("watchdog: no usable image for 2 s (stale): zero twist, stopping")
-    assert "Traceback" not in servo.log
-    assert json.loads((tmp_path / "summary.json").read_text())["status"] == "stale_images"
-
-    ros["sim"] = sim = start_sim(ros["domain"])
     m = len(client.got["pose"])
+    ros["sim"] = sim = start_sim(ros["domain"])
+    rc = servo.wait(timeout=120)
+    assert rc == 3, servo.log
+    servo.expect("the robot restarted: zero twist, stopping")
+    assert "Traceback" not in servo.log
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "robot_restarted" and summary["iterations"] >= 3
     client.spin_until(lambda: len(client.got["pose"]) > m, procs=[sim])
-    sent = len(client.got["twist"])
     client.spin_for(0.5)
-    assert len(client.got["twist"]) == sent  # nobody commands the restarted robot
+    assert _zero(client.got["twist"][-1])
+    # the restarted arm got zero twists only: still at the start pose
     np.testing.assert_allclose(messages.transform_matrix(client.got["pose"][-1]), start,
                                atol=1e-9, rtol=0)
     sim.assert_loopback()

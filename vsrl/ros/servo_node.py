@@ -68,6 +68,9 @@ EXIT_CONVERGED, EXIT_UNEXPECTED, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
 MODES = ("lockstep", "realtime")
 #: status when the watchdog stops the servo: no usable image for stale_timeout seconds.
 STALE_IMAGES = "stale_images"
+#: status when an image's stamp is older than the last one's: the robot's clock went back, i.e.
+#: it restarted (a lockstep sim restarts at sim time 0; its reset service keeps the clock going).
+ROBOT_RESTARTED = "robot_restarted"
 INTERRUPTED = "interrupted"
 
 FEATURES = "/vsrl_servo/features"
@@ -255,6 +258,7 @@ class ServoNode:
         self.started = time.monotonic()
         self.last_image = None  # monotonic time of the last usable image
         self.last_stamp = 0.0
+        self._last_key = None  # stamp (sec, nanosec) of the last image servoed on
         self.rejected = 0
         self.timer = self.node.create_timer(0.1, self._watchdog)
         self.node.get_logger().info(
@@ -302,6 +306,12 @@ class ServoNode:
         for key in sorted(self._images):
             if self.done:
                 return
+            if self._last_key is not None and key < self._last_key:
+                # Not servoed on: the twists so far were for the robot before its restart.
+                self._images.clear()
+                return self._halt(f"image stamp {key[0]}.{key[1]:09d} s is older than the last "
+                                  f"one's {self._last_key[0]}.{self._last_key[1]:09d} s: the "
+                                  "robot restarted", ROBOT_RESTARTED)
             if self.use_pose and key not in self._poses:
                 return
             msg, arrived = self._images[key]
@@ -339,6 +349,7 @@ class ServoNode:
         twist = servo.on_observation(image, oMc, *joints)
         self.last_image = time.monotonic()
         self.last_stamp = m.seconds(msg.header.stamp)
+        self._last_key = key
         obs = servo.last
         self._publish_twist(twist, msg.header.stamp)
         frame, t = self.params["optical_frame"], m.seconds(msg.header.stamp)
@@ -372,9 +383,9 @@ class ServoNode:
         elif now - self.last_image > p["stale_timeout"]:
             self._halt(f"no usable image for {p['stale_timeout']:g} s (stale)")
 
-    def _halt(self, why: str) -> None:
+    def _halt(self, why: str, status: str = STALE_IMAGES) -> None:
         self.node.get_logger().error(f"watchdog: {why}: zero twist, stopping")
-        self.servo.stop(STALE_IMAGES)
+        self.servo.stop(status)
         self.publish_zero()
 
     # -- publishing ------------------------------------------------------------------------
