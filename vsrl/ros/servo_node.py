@@ -43,7 +43,8 @@ Ends (exit codes of ``vsrl.run``: 0 converged, 3 not, 2 bad input, 1 error) with
 published, and writes config.toml, trajectory.csv, summary.json and figures/ into ``--out``:
 on the task's own endings (converged, target_lost, max_iterations, no_command, ...); on
 "stale_images" when no usable image has come for ``--stale-timeout`` s (the watchdog; also
-before the first image, after ``--first-image-timeout`` s); on "interrupted" (Ctrl-C, SIGTERM).
+before the first image, after ``--first-image-timeout`` s); on "robot_restarted" when an image's
+stamp is older than the last one's (the robot's clock went back); on "interrupted" (Ctrl-C, SIGTERM).
 A malformed image (encoding, size, data) or a camera_info that disagrees with the image is
 answered by a zero twist and a log line, and does not count as an iteration.
 """
