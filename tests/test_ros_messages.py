@@ -9,10 +9,10 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from vsrl.ros import messages as m  # noqa: E402
-from vsrl.ros.sim_node import check_command  # noqa: E402
-from vsrl.vision.camera import Intrinsics  # noqa: E402
-from vsrl.vision.lens import Distortion  # noqa: E402
+from vsrl.ros import messages as m
+from vsrl.ros.sim_node import check_command
+from vsrl.vision.camera import Intrinsics
+from vsrl.vision.lens import Distortion
 
 K = Intrinsics(fu=579.4, fv=579.4, u0=319.5, v0=239.5, width=640, height=480)
 
@@ -47,10 +47,10 @@ def test_padded_rows_are_read():
 
 
 @pytest.mark.parametrize("change, words", [
-    (dict(encoding="16UC1"), "encoding"),
-    (dict(width=0), "empty"),
-    (dict(data=b""), "needs"),
-    (dict(step=10), "shorter than a row"),
+    ({"encoding": "16UC1"}, "encoding"),
+    ({"width": 0}, "empty"),
+    ({"data": b""}, "needs"),
+    ({"step": 10}, "shorter than a row"),
 ])
 def test_malformed_images_raise(change, words):
     msg = m.image_msg(_image((4, 5, 3)), "c", 0.0)

@@ -12,15 +12,15 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("rclpy")
 
-from loopback_sockets import sockets_of, unique_domain_id, violations  # noqa: E402
-from vsrl.ros import network  # noqa: E402
+from loopback_sockets import sockets_of, unique_domain_id, violations
+
+from vsrl.ros import network
 
 ROOT = Path(__file__).resolve().parents[1]
 

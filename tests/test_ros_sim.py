@@ -20,8 +20,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from loopback_sockets import unique_domain_id, violations  # noqa: E402
-from vsrl.ros import network  # noqa: E402
+from loopback_sockets import unique_domain_id, violations
+
+from vsrl.ros import network
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "tasks" / "6_3_ibvs.toml"
@@ -167,7 +168,7 @@ def test_lockstep_twists_reproduce_servo_env(sim):
 def test_refused_command_is_a_zero_twist_and_reset_returns_to_start(sim):
     from vsrl.ros import messages
 
-    proc, client = sim
+    _, client = sim
     client.spin_until(client.counts_reach(1))
     n = len(client.got["pose"])
     client.send([float("nan"), 0, 0, 0, 0, 0])

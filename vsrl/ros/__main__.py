@@ -15,8 +15,8 @@ import sys
 
 #: command -> (module with main(argv), summary).
 COMMANDS = {
-    "sim": ("vsrl.ros.sim_node", "a task's scene as a ROS 2 robot (image, camera_info, joints, "
-                                 "pose; takes optical-frame twists)"),
+    "sim": ("vsrl.ros.sim_node", ("a task's scene as a ROS 2 robot (image, camera_info, joints, "
+                                  "pose; takes optical-frame twists)")),
 }
 #: commands added by later parts (vsrl ros servo, vsrl ros bench) register here if present.
 for _name, _module, _summary in (

@@ -18,7 +18,13 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point32, PolygonStamped, Transform, TransformStamped, TwistStamped
+from geometry_msgs.msg import (
+    Point32,
+    PolygonStamped,
+    Transform,
+    TransformStamped,
+    TwistStamped,
+)
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
@@ -36,7 +42,7 @@ class MessageError(ValueError):
 # -- time ----------------------------------------------------------------------------------
 def stamp(seconds: float) -> Time:
     """builtin_interfaces/Time of ``seconds`` (>= 0), rounded to the nanosecond."""
-    total = int(round(float(seconds) * 1e9))
+    total = round(float(seconds) * 1e9)
     if total < 0:
         raise ValueError(f"a stamp must be >= 0 s, got {seconds!r}")
     return Time(sec=total // 1_000_000_000, nanosec=total % 1_000_000_000)

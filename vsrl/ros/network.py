@@ -109,7 +109,7 @@ def _rclpy_initialised() -> bool:
         return False
     try:
         return bool(rclpy.ok())
-    except Exception:  # a half-imported rclpy: treat as not initialised
+    except Exception:  # noqa: BLE001 - a half-imported rclpy: treat as not initialised
         return False
 
 
@@ -148,7 +148,7 @@ def configure(network: bool = False, domain_id: int | None = None) -> None:
 def import_rclpy(network: bool = False, domain_id: int | None = None):
     """``configure(network, domain_id)``, then import and return the ``rclpy`` module."""
     configure(network=network, domain_id=domain_id)
-    import rclpy  # noqa: PLC0415 - the import this module exists to guard
+    import rclpy  # the import this module exists to guard: only after configure()
 
     return rclpy
 
@@ -161,7 +161,7 @@ def init(args=None, network: bool = False, domain_id: int | None = None, **init_
     rclpy = import_rclpy(network=network, domain_id=domain_id)
     if not rclpy.ok():
         rclpy.init(args=args, **init_kwargs)
-    from rclpy.utilities import get_default_context  # noqa: PLC0415
+    from rclpy.utilities import get_default_context
 
     return get_default_context()
 
@@ -173,8 +173,8 @@ def new_context(domain_id: int | None = None, network: bool = False, args=None):
     ``context=`` it and spin them with an executor of it; end it with ``context.try_shutdown()``.
     """
     rclpy = import_rclpy(network=network)
-    from rclpy.context import Context  # noqa: PLC0415
-    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
 
     context = Context()
     rclpy.init(args=args, context=context, domain_id=domain_id,

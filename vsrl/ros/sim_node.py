@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import signal
 import sys
 import time
@@ -48,8 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vsrl.ros import network
-from vsrl.ros import topics
+from vsrl.ros import network, topics
 
 log = logging.getLogger("vsrl.ros.sim")
 
@@ -162,15 +160,16 @@ class SimNode:
     """The ROS side of a :class:`SimRobot` (rclpy already initialised through vsrl.ros.network)."""
 
     def __init__(self, robot: SimRobot, overrides: dict | None = None, node_name: str = "vsrl_sim"):
-        import rclpy  # noqa: PLC0415 - rclpy was initialised by network.init (see main)
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
-        from rosgraph_msgs.msg import Clock  # noqa: PLC0415
-        from sensor_msgs.msg import CameraInfo, Image, JointState  # noqa: PLC0415
-        from geometry_msgs.msg import TransformStamped, TwistStamped  # noqa: PLC0415
-        from std_msgs.msg import String  # noqa: PLC0415
-        from std_srvs.srv import Trigger  # noqa: PLC0415
+        # Imported here, not at the top: rclpy only after network.init ran (see main).
+        import rclpy
+        from geometry_msgs.msg import TransformStamped, TwistStamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import CameraInfo, Image, JointState
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
 
-        from vsrl.ros import messages  # noqa: PLC0415
+        from vsrl.ros import messages
 
         self._rclpy, self._msgs, self._JointState, self._Clock = rclpy, messages, JointState, Clock
         self._String = String
@@ -199,7 +198,7 @@ class SimNode:
         self.pub_status = create(String, p["status_topic"], latched)
         self.pub_clock = create(Clock, topics.CLOCK, 10) if self.mode == "lockstep" else None
         try:  # tf proper where the user's ROS has tf2_msgs (the pip extra does not)
-            from tf2_msgs.msg import TFMessage  # noqa: PLC0415
+            from tf2_msgs.msg import TFMessage
 
             self._TFMessage = TFMessage
             self.pub_tf = create(TFMessage, topics.TF, 10)
@@ -301,7 +300,7 @@ def parse_args(argv):
 
 
 def _load(args):
-    from vsrl.servo.config import load_text  # noqa: PLC0415
+    from vsrl.servo.config import load_text
 
     if not args.task.is_file():
         raise FileNotFoundError(f"{args.task}: task config not found")
@@ -315,27 +314,28 @@ def main(argv=None) -> int:
     ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
     args = parse_args(argv[:len(argv) - len(ros_args)])
     logging.basicConfig(level=args.log_level.upper(), format="%(name)s: %(message)s")
-    from vsrl.servo.config import ConfigError  # noqa: PLC0415
+    from vsrl.servo.config import ConfigError
 
     try:
         cfg = _load(args)
     except (ConfigError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    from vsrl.servo.env import ServoEnv  # noqa: PLC0415
+    from vsrl.servo.env import ServoEnv
 
     env = ServoEnv(cfg, str(args.task))
     stop = []
 
-    def on_signal(signum, frame):  # noqa: ARG001 - signal handler signature
+    def on_signal(signum, frame):
         stop.append(signum)
 
     # Our own handlers, not rclpy's: the loop below ends, then the node and rclpy shut down.
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     rclpy = network.import_rclpy(network=args.network, domain_id=args.domain_id)
-    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - after network.configure
-    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+    # rclpy's modules only once network.configure has put the loopback profile in force
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     network.init(args=["vsrl_sim", *ros_args], network=args.network, domain_id=args.domain_id,
                  signal_handler_options=SignalHandlerOptions.NO)
