@@ -225,26 +225,35 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
     if servo.returncode not in (0, 3):
         raise RuntimeError(f"servo node exited {servo.returncode}; logs in {out}:\n"
                            + (out / "servo.log").read_text())
-    return np.diff(stamps), checked, out
+    # One status per row, then one for the observation that ended the budget (no row): the
+    # intervals between rows, as the in-process loop's.
+    return np.diff(stamps[:iterations]), checked, out
 
 
-def measure(task: Path, size, source: str, transport: str, iterations: int, seed: int) -> Row:
+def measure(task: Path, size, source: str, transports, iterations: int, seed: int) -> list[Row]:
+    """One row per transport. The in-process loop runs before and after the ROS runs and its
+    two medians are averaged: on a shared machine the load drifts between runs."""
     overrides = _overrides(size, source)
-    t_in, result = inprocess_loop(task, overrides, seed, iterations)
-    t_ros, sockets, out = ros_loop(task, overrides, seed, iterations, transport)
-    summary = json.loads((out / "summary.json").read_text())
-    notes = []
-    if summary["status"] != result.status or abs(summary["iterations"] - result.iterations) > 1:
-        notes.append(f"ROS ended {summary['status']} after {summary['iterations']}, in-process "
-                     f"{result.status} after {result.iterations}")
-    t_in, t_ros = t_in[WARMUP:], t_ros[WARMUP:]
-    if len(t_in) == 0 or len(t_ros) == 0:
+    ms = lambda t, q: 1e3 * float(np.percentile(t[WARMUP:], q))  # noqa: E731
+    t_before, result = inprocess_loop(task, overrides, seed, iterations)
+    ros = [(transport, *ros_loop(task, overrides, seed, iterations, transport))
+           for transport in transports]
+    t_after, _ = inprocess_loop(task, overrides, seed, iterations)
+    if min(len(t_before), *(len(t) for _, t, _, _ in ros)) <= WARMUP:
         raise RuntimeError(f"too few iterations to time ({iterations}; {WARMUP} are warm-up)")
-    ms = lambda t, q: 1e3 * float(np.percentile(t, q))  # noqa: E731
-    return Row(size=tuple(size), source=source, transport=transport,
-               inprocess_ms=ms(t_in, 50), ros_ms=ms(t_ros, 50), inprocess_p90_ms=ms(t_in, 90),
-               ros_p90_ms=ms(t_ros, 90), iterations=len(t_in), ros_iterations=len(t_ros),
-               sockets=sockets, notes=notes)
+    rows = []
+    for transport, t_ros, sockets, out in ros:
+        summary = json.loads((out / "summary.json").read_text())
+        notes = []
+        if summary["status"] != result.status or abs(summary["iterations"] - result.iterations) > 1:
+            notes.append(f"ROS ended {summary['status']} after {summary['iterations']}, "
+                         f"in-process {result.status} after {result.iterations}")
+        rows.append(Row(size=tuple(size), source=source, transport=transport,
+                        inprocess_ms=(ms(t_before, 50) + ms(t_after, 50)) / 2, ros_ms=ms(t_ros, 50),
+                        inprocess_p90_ms=max(ms(t_before, 90), ms(t_after, 90)),
+                        ros_p90_ms=ms(t_ros, 90), iterations=len(t_before) - WARMUP,
+                        ros_iterations=len(t_ros) - WARMUP, sockets=sockets, notes=notes))
+    return rows
 
 
 def format_rows(rows: list[Row]) -> str:
@@ -356,9 +365,10 @@ def main(argv=None) -> int:
           f"({WARMUP} warm-up not timed), seed {args.seed}\nmachine: {machine()}")
     for source in args.sources.split(","):
         for size in sizes:
-            for transport in args.transports.split(","):
-                rows.append(measure(args.task, size, source, transport, args.iterations, args.seed))
-                print(format_rows(rows[-1:]).splitlines()[-1], flush=True)
+            new = measure(args.task, size, source, args.transports.split(","), args.iterations,
+                          args.seed)
+            rows += new
+            print("\n".join(format_rows(new).splitlines()[2:]), flush=True)
     print()
     print(format_rows(rows))
     print("added = ROS median - in-process median; target <= 3 ms at 640 x 480")
