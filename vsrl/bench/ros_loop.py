@@ -272,7 +272,8 @@ def format_rows(rows: list[Row]) -> str:
 SIDE_BY_SIDE = (  # (title, task, overrides)
     ("IBVS, 6.1.1, exact features", REPO_ROOT / "tasks" / "6_1_1_ideal_qlearning.toml",
      ('controller.kind="ibvs"', "ibvs.lam=0.05", 'features.source="exact"', 'run.rerun="off"')),
-    ("hybrid, 6.3", REPO_ROOT / "tasks" / "6_3_hybrid.toml", ('run.rerun="off"',)),
+    ("hybrid, 6.3, exact features", REPO_ROOT / "tasks" / "6_3_hybrid.toml",
+     ('features.source="exact"', 'run.rerun="off"')),
 )
 
 
