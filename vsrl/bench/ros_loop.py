@@ -234,7 +234,7 @@ def measure(task: Path, size, source: str, transports, iterations: int, seed: in
     """One row per transport. The in-process loop runs before and after the ROS runs and its
     two medians are averaged: on a shared machine the load drifts between runs."""
     overrides = _overrides(size, source)
-    ms = lambda t, q: 1e3 * float(np.percentile(t[WARMUP:], q))  # noqa: E731
+    ms = lambda t, q: 1e3 * float(np.percentile(t[WARMUP:], q))
     t_before, result = inprocess_loop(task, overrides, seed, iterations)
     ros = [(transport, *ros_loop(task, overrides, seed, iterations, transport))
            for transport in transports]
@@ -257,8 +257,8 @@ def measure(task: Path, size, source: str, transports, iterations: int, seed: in
 
 
 def format_rows(rows: list[Row]) -> str:
-    lines = [f"{'size':>9} {'features':>8} {'transport':>9} {'in-process':>10} {'ROS':>8} "
-             f"{'added':>8} {'in p90':>8} {'ROS p90':>8} {'timed':>6} {'sockets':>7}",
+    lines = [(f"{'size':>9} {'features':>8} {'transport':>9} {'in-process':>10} {'ROS':>8} "
+              f"{'added':>8} {'in p90':>8} {'ROS p90':>8} {'timed':>6} {'sockets':>7}"),
              f"{'':>9} {'':>8} {'':>9} {'ms':>10} {'ms':>8} {'ms':>8} {'ms':>8} {'ms':>8}"]
     for r in rows:
         lines.append(f"{r.size[0]:>4} x {r.size[1]:<3} {r.source:>8} {r.transport:>9} "
