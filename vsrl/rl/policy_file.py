@@ -173,6 +173,16 @@ def space_description(space) -> dict:
 
 
 # -- files -----------------------------------------------------------------------------------
+def jsonable(d):
+    """``d`` with every value JSON can hold kept and anything else (a class, a function) as its
+    repr: the hyperparameters a policy file records."""
+    if isinstance(d, dict):
+        return {k: jsonable(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [jsonable(v) for v in d]
+    return d if isinstance(d, (int, float, str, bool, type(None))) else repr(d)
+
+
 def weights_path(json_path: str | Path) -> Path:
     return Path(json_path).with_suffix(".pt")
 

@@ -334,7 +334,7 @@ def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: i
                           "commit": commit or git_commit(), "machine_at_start": machine_at_start,
                           "machine_at_end": machine(),
                           "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-                          "algorithm": "ppo", "hyperparameters": _jsonable(recipe.hyperparameters),
+                          "algorithm": "ppo", "hyperparameters": policy_file.jsonable(recipe.hyperparameters),
                           "segments": segments}}
     path = policy_file.save(out / "policy.json", model, "ppo", facts)
     write_episodes(out / "episodes.csv", episodes)
@@ -369,14 +369,6 @@ def ship(folder: Path, name: str) -> Path:
         if (folder / "curves.png").is_file():  # written when it was trained
             shutil.copyfile(folder / src, REPO_ROOT / "docs" / "bench" / f"learned_{name}_{dst}")
     return target
-
-
-def _jsonable(d):
-    if isinstance(d, dict):
-        return {k: _jsonable(v) for k, v in d.items()}
-    if isinstance(d, (list, tuple)):
-        return [_jsonable(v) for v in d]
-    return d if isinstance(d, (int, float, str, bool, type(None))) else repr(d)
 
 
 class BadInput(Exception):

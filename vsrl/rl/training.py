@@ -343,7 +343,7 @@ def _main(args) -> int:
              "wall_time_s": round(wall, 3), "status": status}]
         training = {"steps": int(model.num_timesteps), "requested_steps": args.steps, "seed": args.seed,
                     "status": status, "wall_time_s": round(wall_total, 3), "episodes": len(episodes),
-                    "hyperparameters": _jsonable(HYPERPARAMETERS[args.algo]),
+                    "hyperparameters": policies.jsonable(HYPERPARAMETERS[args.algo]),
                     "command": _command(args, kw), "segments": segments,
                     "deterministic_episode": final}
         facts = {"env": {**kw, "max_steps": args.episode_steps},
@@ -376,14 +376,6 @@ def _command(args, kw) -> str:
     return (f"vsrl train {args.algo} {args.task} --steps {args.steps} --seed {args.seed} "
             f"--episode-steps {args.episode_steps} --observation {kw['observation']} "
             f"--reward {kw['reward']} --goal {kw['goal']} {sets}").strip()
-
-
-def _jsonable(d):
-    if isinstance(d, dict):
-        return {k: _jsonable(v) for k, v in d.items()}
-    if isinstance(d, (list, tuple)):
-        return [_jsonable(v) for v in d]
-    return d if isinstance(d, (int, float, str, bool, type(None))) else repr(d)
 
 
 if __name__ == "__main__":
