@@ -20,7 +20,8 @@ for discovery); ``udp`` is vsrl/ros/fastdds_loopback_udp.xml, UDPv4 on 127.0.0.1
 by ``VSRL_ROS_TRANSPORT=udp`` (vsrl.ros.network.profile_for).
 
 ``side_by_side(...)`` runs both loops on the same seed to the episode's end and draws their
-error norms and image trajectories (docs/ros_side_by_side.png).
+error norms and image trajectories (docs/ros_side_by_side.png): IBVS on 6.1.1 with exact and with
+rendered features, the hybrid on 6.3.
 """
 
 from __future__ import annotations
@@ -272,6 +273,8 @@ def format_rows(rows: list[Row]) -> str:
 SIDE_BY_SIDE = (  # (title, task, overrides)
     ("IBVS, 6.1.1, exact features", REPO_ROOT / "tasks" / "6_1_1_ideal_qlearning.toml",
      ('controller.kind="ibvs"', "ibvs.lam=0.05", 'features.source="exact"', 'run.rerun="off"')),
+    ("IBVS, 6.1.1, rendered features", REPO_ROOT / "tasks" / "6_1_1_ideal_qlearning.toml",
+     ('controller.kind="ibvs"', "ibvs.lam=0.05", 'features.source="pixels"', 'run.rerun="off"')),
     ("hybrid, 6.3, exact features", REPO_ROOT / "tasks" / "6_3_hybrid.toml",
      ('features.source="exact"', 'run.rerun="off"')),
 )
@@ -346,8 +349,8 @@ def parse_args(argv):
     p.add_argument("--sources", default="pixels,exact", help="features.source values")
     p.add_argument("--transports", default="shm,udp")
     p.add_argument("--side-by-side", type=Path, metavar="PNG",
-                   help="instead: draw vsrl.run and the ROS pair side by side (IBVS 6.1.1 "
-                        "exact, hybrid 6.3) into this PNG")
+                   help="instead: draw vsrl.run and the ROS pair side by side (IBVS 6.1.1 exact and "
+                        "rendered, hybrid 6.3 exact) into this PNG")
     p.add_argument("--json", type=Path, help="also write the rows as JSON here")
     return p.parse_args(argv)
 
