@@ -39,8 +39,20 @@ def main(argv=None) -> int:
     if argv[0] not in COMMANDS:
         print(f"{usage()}\n\nerror: unknown command {argv[0]!r}", file=sys.stderr)
         return 2
+    if _rclpy_missing():
+        print("error: vsrl ros needs ROS 2's Python client (rclpy is not installed): "
+              "pip install -e '.[ros]'", file=sys.stderr)
+        return 2
     return importlib.import_module(COMMANDS[argv[0]][0]).main(argv[1:])
 
+
+def _rclpy_missing() -> bool:
+    """rclpy cannot be found (looked up without importing it: only vsrl.ros.network imports
+    it, after the loopback profile is set)."""
+    try:
+        return importlib.util.find_spec("rclpy") is None
+    except (ImportError, ValueError):  # ValueError: a None entry in sys.modules
+        return True
 
 if __name__ == "__main__":
     sys.exit(main())
