@@ -202,6 +202,10 @@ PARAMETERS = {  # name -> default (types follow the defaults)
 
 #: s an image waits for the joint states of its stamp (they come on another topic).
 JOINTS_GRACE = 0.25
+#: s the first image waits for the first joint states while a joint-state publisher is known
+#: but none of its messages has come: DDS matches each topic on its own, so on a loaded machine
+#: the image's endpoint can be matched seconds before the joint states' one.
+FIRST_JOINTS_TIMEOUT = 10.0
 
 
 def _key(stamp) -> tuple[int, int]:
@@ -254,6 +258,7 @@ class ServoNode:
         self._poses: dict = {}  # stamp -> wMc (4, 4)
         self._joints: dict = {}  # stamp -> (q, qd)
         self._joints_seen = False
+        self._joints_warned = False
         self._info = None  # the latest CameraInfo
         self._info_warned = False
         self.started = time.monotonic()
@@ -301,9 +306,8 @@ class ServoNode:
     def _drain(self) -> None:
         """Process the waiting images, oldest first, whose pose is there (if one is needed).
 
-        Topics arrive in no set order, so an image also waits up to ``JOINTS_GRACE`` s for the
-        joint states of its stamp once the robot publishes any (trajectory.csv's q, qd; NaN
-        without them)."""
+        Topics arrive in no set order, so an image also waits for the joint states of its
+        stamp (trajectory.csv's q, qd; NaN without them), as long as `_waits_for_joints` says."""
         for key in sorted(self._images):
             if self.done:
                 return
@@ -316,11 +320,34 @@ class ServoNode:
             if self.use_pose and key not in self._poses:
                 return
             msg, arrived = self._images[key]
-            if (self._joints_seen and key not in self._joints
-                    and time.monotonic() - arrived < JOINTS_GRACE):
+            if self._waits_for_joints(key, time.monotonic() - arrived):
                 return
             del self._images[key]
             self._process(msg, key)
+
+    def _waits_for_joints(self, key, age: float) -> bool:
+        """Whether an image ``age`` s old still waits for the joint states of its stamp ``key``.
+
+        Once any joint state came: up to JOINTS_GRACE. Before: not at all for a robot without
+        joints; up to FIRST_JOINTS_TIMEOUT while the graph shows a publisher on the joint-states
+        topic (its first message is on its way, as in lockstep, where the sim publishes them
+        with every image); else up to JOINTS_GRACE (that publisher's discovery may trail the
+        image's). An image that gives up is servoed with NaN joints, as without joint states."""
+        if key in self._joints or self.servo.env.n_joints == 0:
+            return False
+        if self._joints_seen:
+            return age < JOINTS_GRACE
+        if age < JOINTS_GRACE:
+            return True
+        topic = self.params["joint_states_topic"]
+        if age < FIRST_JOINTS_TIMEOUT and self.node.count_publishers(topic) > 0:
+            return True
+        if not self._joints_warned:
+            self._joints_warned = True
+            self.node.get_logger().warning(
+                f"no joint states on {topic} for the first image in {age:.2g} s: "
+                "trajectory.csv's q, qd are NaN until they come")
+        return False
 
     def _reject(self, msg, why: str) -> None:
         self.rejected += 1
