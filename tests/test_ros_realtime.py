@@ -40,7 +40,7 @@ def test_a_stale_command_halts_the_joints():
         client.spin_until(client.counts_reach(1))
 
         def joints_moving():
-            client.send([0.0, 0.0, 0.05, 0.0, 0.0, 0.02])
+            client.send([0.0, 0.0, 0.05, 0.0, 0.0, 0.02], stamp=client.now())
             return np.abs(client.got["joints"][-1].velocity).max() > 1e-3
 
         client.spin_until(joints_moving)  # the held command drives the joints

@@ -80,7 +80,8 @@ class Client:
                                   ("joints", JointState, topics.JOINT_STATES),
                                   ("pose", TransformStamped, topics.CAMERA_POSE)):
             self.node.create_subscription(kind, topic, self.got[name].append, latched)
-        self.node.create_subscription(Clock, topics.CLOCK, self.got["clock"].append, 10)
+        self.clock_sub = self.node.create_subscription(Clock, topics.CLOCK,
+                                                       self.got["clock"].append, 10)
         self.pub = self.node.create_publisher(TwistStamped, topics.TWIST_COMMAND, 10)
         self.reset_client = self.node.create_client(Trigger, topics.SIM_RESET)
         #: the twists the sim applied since its start (a refused one as zero), in order.
@@ -93,13 +94,26 @@ class Client:
             assert self.sim.poll() is None, self.sim.communicate()[0]
             self.executor.spin_once(timeout_sec=0.05)
 
+    def linked(self):
+        """The volatile topics are matched both ways we can see: a twist published now reaches
+        the sim's subscription (this writer knows that reader), and this /clock reader knows
+        the sim's writer. Before that, DDS drops volatile samples instead of queueing them."""
+        return lambda: (self.pub.get_subscription_count() >= 1
+                        and self.clock_sub.get_publisher_count() >= 1)
+
     def counts_reach(self, n):
         return lambda: all(len(self.got[k]) >= n for k in ("image", "info", "joints", "pose"))
 
-    def send(self, twist):
+    def now(self) -> float:
+        """This node's ROS clock [s] (system time, as the realtime sim's)."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def send(self, twist, stamp: float = 0.0):
+        """Publish a command; realtime tests stamp it with `now` so that, delivered late (a
+        retransmission on a loaded machine), it is stale on arrival rather than fresh."""
         from vsrl.ros import messages, topics
 
-        self.pub.publish(messages.twist_msg(twist, topics.OPTICAL_FRAME, 0.0))
+        self.pub.publish(messages.twist_msg(twist, topics.OPTICAL_FRAME, stamp))
         applied = np.asarray(twist, dtype=float)
         self.sent.append(applied if np.all(np.isfinite(applied)) else np.zeros(6))
 
@@ -135,9 +149,13 @@ def test_lockstep_twists_reproduce_servo_env(sim):
     proc, client = sim
     client.spin_until(client.counts_reach(1))  # the reset observation (latched)
     n0 = len(client.got["pose"])  # 1 unless another test of this file ran first here
+    client.spin_until(client.linked())
     for k, twist in enumerate(TWISTS, start=1):
         client.send(twist)
         client.spin_until(client.counts_reach(n0 + k))
+    # /clock is its own topic: the image of the last iteration says nothing of its arrival.
+    last = messages.seconds(client.got["image"][-1].header.stamp)
+    client.spin_until(lambda: any(messages.seconds(c.clock) == last for c in client.got["clock"]))
     n = n0 + len(TWISTS)
     assert {k: len(v) for k, v in client.got.items() if k != "clock"} == {
         "image": n, "info": n, "joints": n, "pose": n}  # N twists: N + 1 observations
@@ -171,6 +189,7 @@ def test_refused_command_is_a_zero_twist_and_reset_returns_to_start(sim):
     _, client = sim
     client.spin_until(client.counts_reach(1))
     n = len(client.got["pose"])
+    client.spin_until(client.linked())
     client.send([float("nan"), 0, 0, 0, 0, 0])
     client.spin_until(client.counts_reach(n + 1))
     # refused: the iteration ran with a zero twist instead (the arm settles a little)
@@ -219,7 +238,7 @@ def test_realtime_holds_commands_and_halts_when_they_stop():
         start = messages.transform_matrix(client.got["pose"][0])
 
         def moved():
-            client.send([0.0, 0.0, 0.05, 0.0, 0.0, 0.0])
+            client.send([0.0, 0.0, 0.05, 0.0, 0.0, 0.0], stamp=client.now())
             return np.abs(messages.transform_matrix(client.got["pose"][-1]) - start).max() > 1e-3
 
         client.spin_until(moved)

@@ -28,7 +28,8 @@ Modes:
       (stamped with the sim time, also on /clock). The reset observation is published at start.
   realtime: a wall-clock timer runs one iteration every control_dt seconds with the latest
       command; a command older than ``command_timeout`` s halts the camera (zero twist), as
-      MoveIt Servo's incoming_command_timeout does.
+      MoveIt Servo's incoming_command_timeout does. A command's age counts from its header
+      stamp (the node's ROS clock), or from its arrival when the stamp is zero.
 
 A command with a NaN / infinite entry, beyond ``max_linear_speed`` / ``max_angular_speed``, or in
 another frame is refused with a log line and replaced by a zero twist (in lockstep the iteration
@@ -41,7 +42,6 @@ import argparse
 import logging
 import signal
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -225,15 +225,23 @@ class SimNode:
         self.node.get_logger().warning(f"command refused, zero twist instead: {why}")
         return np.zeros(6)
 
+    def _now(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
     def _on_command(self, msg) -> None:
         twist = self._accept(msg)
         if self.mode == "lockstep":
             self.publish(self.robot.step(twist))
-        else:
-            self._latest = (twist, time.monotonic())
+            return
+        # A command's age counts from its stamp when it has one (MoveIt Servo's rule), else from
+        # its arrival: on a loaded machine a command can reach this callback long after it was
+        # sent (a DDS retransmission, a backlog in the reader's queue), and must not restart
+        # an arm already halted for lack of fresh commands.
+        stamp = self._msgs.seconds(msg.header.stamp)
+        self._latest = (twist, stamp if stamp > 0.0 else self._now())
 
     def _on_tick(self) -> None:
-        fresh = self._latest is not None and time.monotonic() - self._latest[1] <= self.timeout
+        fresh = self._latest is not None and self._now() - self._latest[1] <= self.timeout
         if not fresh and not self._halted and self._latest is not None:
             self.node.get_logger().warning(
                 f"no command for {self.timeout:g} s: halting the camera (zero twist)")
