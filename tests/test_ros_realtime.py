@@ -54,7 +54,8 @@ def test_a_stale_command_halts_the_joints():
         client.spin_until(halted)
         still = len(client.got["joints"])
         client.spin_until(lambda: len(client.got["joints"]) >= still + 3)  # and it stays so
-        assert all(np.abs(m.velocity).max() < REST for m in client.got["joints"][still:])
+        after = [float(np.abs(m.velocity).max()) for m in client.got["joints"][still:]]
+        assert all(v < REST for v in after), after
         assert violations(proc.pid) == []
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=60)
