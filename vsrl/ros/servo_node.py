@@ -308,6 +308,10 @@ class ServoNode:
 
         Topics arrive in no set order, so an image also waits for the joint states of its
         stamp (trajectory.csv's q, qd; NaN without them), as long as `_waits_for_joints` says."""
+        if self._last_key is None and self.pub_twist.get_subscription_count() == 0:
+            # No robot's command reader matched yet: the first twist would be dropped (the
+            # topic is volatile), and a lockstep robot would wait for it forever.
+            return
         for key in sorted(self._images):
             if self.done:
                 return
@@ -407,7 +411,9 @@ class ServoNode:
         p = self.params
         if self.last_image is None:
             if now - self.started > p["first_image_timeout"]:
-                self._halt(f"no usable image on {p['image_topic']} in {p['first_image_timeout']:g} s")
+                listening = self.pub_twist.get_subscription_count() > 0
+                self._halt(f"no usable image on {p['image_topic']} in {p['first_image_timeout']:g} s"
+                           + ("" if listening else f" (nothing subscribes to {p['command_topic']})"))
         elif now - self.last_image > p["stale_timeout"]:
             self._halt(f"no usable image for {p['stale_timeout']:g} s (stale)")
 
