@@ -182,6 +182,15 @@ def new_context(domain_id: int | None = None, network: bool = False, args=None):
     return context
 
 
+def add_options(parser) -> None:
+    """The options every vsrl ROS command takes: --domain-id, --network (DDS defaults, for a
+    real robot network, instead of the loopback profile) and --log-level."""
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
+    parser.add_argument("--network", action="store_true",
+                        help="use DDS defaults (a real robot network) instead of the loopback profile")
+    parser.add_argument("--log-level", default="INFO")
+
+
 def shutdown() -> None:
     """``rclpy.shutdown`` if rclpy is initialised (safe to call twice, or when never started)."""
     rclpy = sys.modules.get("rclpy")

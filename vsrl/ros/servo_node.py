@@ -458,10 +458,7 @@ def parse_args(argv):
                  "command_topic", "features_topic", "desired_features_topic", "error_norm_topic",
                  "status_topic", "optical_frame"):
         p.add_argument("--" + name.replace("_", "-"), dest=name, default=PARAMETERS[name])
-    p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
-    p.add_argument("--network", action="store_true",
-                   help="use DDS defaults (a real robot network) instead of the loopback profile")
-    p.add_argument("--log-level", default="INFO")
+    network.add_options(p)
     return p.parse_args(argv)
 
 

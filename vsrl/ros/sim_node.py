@@ -300,10 +300,7 @@ def parse_args(argv):
     p.add_argument("--image-topic", default=topics.IMAGE)
     p.add_argument("--camera-info-topic", default=topics.CAMERA_INFO)
     p.add_argument("--command-topic", default=topics.TWIST_COMMAND)
-    p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's)")
-    p.add_argument("--network", action="store_true",
-                   help="use DDS defaults (a real robot network) instead of the loopback profile")
-    p.add_argument("--log-level", default="INFO")
+    network.add_options(p)
     return p.parse_args(argv)
 
 
