@@ -62,6 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from vsrl.ros import network, topics
+from vsrl.run import BadInput, load_config
 
 log = logging.getLogger("vsrl.ros.servo")
 
@@ -78,10 +79,6 @@ FEATURES = "/vsrl_servo/features"
 DESIRED_FEATURES = "/vsrl_servo/desired_features"
 ERROR_NORM = "/vsrl_servo/error_norm"
 STATUS = "/vsrl_servo/status"
-
-
-class BadInput(Exception):
-    """A task or option the servo node cannot run (exit 2, no traceback)."""
 
 
 def needs_pose(cfg) -> bool:
@@ -459,23 +456,14 @@ def parse_args(argv):
                  "status_topic", "optical_frame"):
         p.add_argument("--" + name.replace("_", "-"), dest=name, default=PARAMETERS[name])
     network.add_options(p)
+    p.set_defaults(rerun=None)  # vsrl.run's load_config reads it; the node records nothing
     return p.parse_args(argv)
 
 
 def _load(args):
-    from vsrl.servo.config import ConfigError, load_text
-
-    if not args.task.is_file():
-        raise BadInput(f"{args.task}: task config not found")
-    overrides = list(args.overrides)
-    if args.seed is not None:
-        overrides.append(f"run.seed={args.seed}")
-    if args.max_iterations is not None:
-        overrides.append(f"controller.max_iterations={args.max_iterations}")
-    try:
-        cfg = load_text(args.task.read_text(), str(args.task), overrides)
-    except ConfigError as err:
-        raise BadInput(str(err)) from None
+    """The task with --set, --seed and --max-iterations, as vsrl.run loads it (BadInput, exit 2,
+    for a missing or invalid file), refused when --no-sim-pose meets a task that needs the pose."""
+    cfg = load_config(args)
     if args.no_sim_pose and needs_pose(cfg):
         raise BadInput(
             f"{args.task}: features.source = {cfg.features.source!r}, depth.mode = "
