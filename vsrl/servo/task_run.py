@@ -107,5 +107,7 @@ def servo(ep: Episode, *, out: Path | None = None, recording: str = "off", figur
             from vsrl.telemetry.plots import make_figures
 
             make_figures(traj, out / "figures", image_size=(cfg.scene.width, cfg.scene.height),
-                         desired_uv=env.uv_desired, areas_px=env.areas_px(), dt=cfg.scene.control_dt)
+                         desired_uv=env.uv_desired, areas_px=env.areas_px(), dt=cfg.scene.control_dt,
+                         task=cfg.task.name, desired_xyz_o=cfg.desired.position,
+                         desired_rpy_deg_o=cfg.desired.rpy_deg, tolerance_px=cfg.controller.tolerance_px)
     return Outcome(result, summary)
