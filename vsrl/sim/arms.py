@@ -46,7 +46,7 @@ class ArmSpec:
         return MODELS_DIR / self.arm_file
 
     def scene_path(self, target: str) -> Path:
-        """The built-in scene of this arm looking at `target` ("points" or "blobs")."""
+        """The built-in scene of this arm looking at `target` ("points", "blobs", "apriltag")."""
         try:
             return MODELS_DIR / self.scenes[target]
         except KeyError:
@@ -59,14 +59,16 @@ ARMS: MappingProxyType = MappingProxyType({
         name="ur5", arm_file="ur5_arm.xml", package="ur_description",
         mesh_dir="ur_description/meshes/ur5", mesh_prefix="ur5/",
         scenes=MappingProxyType({"points": "scene_arm_points.xml",
-                                 "blobs": "scene_arm_blobs.xml"}),
+                                 "blobs": "scene_arm_blobs.xml",
+                                 "apriltag": "scene_arm_apriltag.xml"}),
         # The UR5's joints allow 180 deg/s; the mapping's default speed limit is the same pi.
         max_joint_speed=math.pi, dof=6),
     "panda": ArmSpec(
         name="panda", arm_file="panda_arm.xml", package="panda_description",
         mesh_dir="panda_description/meshes", mesh_prefix="panda/",
         scenes=MappingProxyType({"points": "scene_panda_points.xml",
-                                 "blobs": "scene_panda_blobs.xml"}),
+                                 "blobs": "scene_panda_blobs.xml",
+                                 "apriltag": "scene_panda_apriltag.xml"}),
         # Franka's limits: 2.175 rad/s on joints 1-4, 2.61 on 5-7 (the URDF); one uniform
         # limit, the lowest, keeps the speed rule a single scale of the whole qdot.
         max_joint_speed=2.175, dof=7),

@@ -21,6 +21,7 @@ SCENES = {
     **{("arm", target): name for target, name in arms.get_arm(arms.DEFAULT_ARM).scenes.items()},
     ("free", "points"): "scene_free_points.xml",
     ("free", "blobs"): "scene_free_blobs.xml",
+    ("free", "apriltag"): "scene_free_apriltag.xml",
 }
 ARM_FILE = arms.get_arm(arms.DEFAULT_ARM).arm_file
 
@@ -46,7 +47,8 @@ def example_robot_data_dir() -> Path:
 
 
 def scene_path(plant: str, target: str, robot: str = arms.DEFAULT_ARM) -> Path:
-    """The built-in scene for a plant ("arm" or "free"), a target ("points" or "blobs") and,
+    """The built-in scene for a plant ("arm" or "free"), a target ("points", "blobs" or
+    "apriltag") and,
     for the arm, a robot of `vsrl.sim.arms` (ignored by the free camera)."""
     try:
         if plant == "arm":
@@ -83,11 +85,14 @@ def compile_scene(plant: str, target: str, *, width: int | None = None,
                   height: int | None = None, fovy_deg: float | None = None,
                   intrinsics_px: tuple[float, float, float, float] | None = None,
                   occluder: str | None = None,
-                  path: Path | None = None, robot: str = arms.DEFAULT_ARM) -> mujoco.MjModel:
+                  path: Path | None = None, robot: str = arms.DEFAULT_ARM,
+                  tag: tuple[str, int] | None = None) -> mujoco.MjModel:
     """Compile a scene (the built-in one for plant/target/robot, or `path`); optionally set the
     wrist camera's resolution (pixels) and either its vertical field of view (degrees) or its
     intrinsics ``(fx, fy, cx, cy)`` [px] (which need the resolution); ``occluder``: add the
-    occluder of that shape (``vsrl.sim.occluder``), parked."""
+    occluder of that shape (``vsrl.sim.occluder``), parked; ``tag``: (family, id) of the tag
+    printed into the scene's texture ``tag_print`` (``vsrl.vision.tag``; the AprilTag target),
+    generated here so that no image file is needed."""
     path = Path(path) if path else scene_path(plant, target, robot)
     spec = load_spec(path)
     cam = spec.camera("wrist_camera")
@@ -112,6 +117,11 @@ def compile_scene(plant: str, target: str, *, width: int | None = None,
         from vsrl.sim import occluder as _occluder
 
         _occluder.add_to_spec(spec, occluder)
+    if tag is not None:
+        from vsrl.vision import tag as _tag
+
+        if not _tag.print_into(spec, *tag):
+            raise AssetError(f"{path} has no texture named {_tag.TEXTURE_NAME!r} to print the tag into")
     try:
         return spec.compile()
     except ValueError as err:

@@ -25,6 +25,7 @@ from dm_env import specs
 
 from vsrl.util import checks as _checks
 from vsrl.util.clock import PAPER_CONTROL_DT
+from vsrl.vision import tag as _tag
 from vsrl.sim import arms, assets, poses
 from vsrl.sim.plants import make_plant, site_pose
 from vsrl.sim.rendering import WristCamera
@@ -40,7 +41,7 @@ class SceneSettings:
     name, declared and checked here once)."""
 
     plant: str = "arm"  # "arm" (an arm in physics) or "free" (the paper's free-flying camera)
-    target: str = "points"  # "points" (Section 6) or "blobs" (Section 7)
+    target: str = "points"  # "points" (Section 6), "blobs" (Section 7) or "apriltag" (docs/tag.md)
     robot: str = arms.DEFAULT_ARM  # the arm of plant "arm" (vsrl.sim.arms: "ur5", "panda")
     width: int = 640
     height: int = 480
@@ -64,11 +65,15 @@ class SceneSettings:
     # "scale" slows the motion toward a singularity or a joint limit instead (MoveIt Servo's
     # rule) and never halts. The free camera has neither.
     twist_envelope: str = "halt"
+    # The tag printed on the "apriltag" target (vsrl.vision.tag: an AprilTag family or an
+    # ArUco dictionary, and the tag's id in it); the other targets ignore both.
+    tag_family: str = "tag36h11"
+    tag_id: int = 0
 
     def __post_init__(self):
         # A SettingError names the field: the task config reports it as scene.<name>.
         _checks.choice("plant", self.plant, ("arm", "free"))
-        _checks.choice("target", self.target, ("points", "blobs"))
+        _checks.choice("target", self.target, ("points", "blobs", "apriltag"))
         _checks.choice("robot", self.robot, tuple(arms.known_arms()))
         _checks.integer("width", self.width, 16)
         _checks.integer("height", self.height, 16)
@@ -80,6 +85,12 @@ class SceneSettings:
             raise _checks.SettingError("physics_substeps", self.physics_substeps, "must be <= 10000")
         _checks.integer("remap_substeps", self.remap_substeps, 1)
         _checks.choice("twist_envelope", self.twist_envelope, ENVELOPES)
+        _tag.check_tag(self.tag_family, self.tag_id)
+
+    @property
+    def tag(self) -> tuple[str, int] | None:
+        """(family, id) of the printed tag of the "apriltag" target; None for the others."""
+        return (self.tag_family, self.tag_id) if self.target == "apriltag" else None
 
 
 @dataclass(frozen=True)
@@ -295,7 +306,7 @@ def make_environment(config: SceneConfig, seed: int | None = None) -> control.En
     model = assets.compile_scene(config.plant, config.target, width=config.width,
                                  height=config.height, fovy_deg=config.fovy_deg,
                                  intrinsics_px=config.intrinsics_px, occluder=config.occluder,
-                                 path=scene_file(config))
+                                 path=scene_file(config), tag=config.tag)
     # The time step follows the control period, so an iteration costs the same number of MuJoCo
     # steps on any clock. The velocity servos are integrated implicitly (implicitfast), which
     # keeps them stable and tracking at 50 ms steps (tests/test_sim_task.py).

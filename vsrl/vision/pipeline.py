@@ -1,7 +1,8 @@
 """The feature pipeline of one episode: image (or exact projection) -> measured features.
 
-Per observation: blob detection and tracking on the rendered image (or the exact
-projection, through the lens when the camera has one), the pixel noise of the disturbances,
+Per observation: blob detection and tracking on the rendered image (or, for the "apriltag"
+target, the tag's corners found by ``vsrl.vision.tag``; or the exact projection, through the
+lens when the camera has one), the pixel noise of the disturbances,
 an optional moving average, the undistortion of the pixels when the controller knows the lens,
 and the depth estimate the controller uses (Section 6.2.2's modelling error included).
 """
@@ -110,6 +111,10 @@ class FeaturePipeline:
     #: oMc -> (N,) bool of the points something in the scene hides (for the exact projection,
     #: which sees through geometry; the render needs none), or None.
     occluded: Callable | None = None
+    #: The tag detector of the "apriltag" target (``vsrl.vision.tag.TagDetector``), or None:
+    #: with it the rendered features are the tag's corners, identified by the tag's own corner
+    #: order, instead of tracked blobs.
+    tag: object | None = None
     _history: list = dataclasses.field(default_factory=list)
 
     def seed(self, oMc: np.ndarray) -> None:
@@ -147,7 +152,9 @@ class FeaturePipeline:
         the lens; visible (N,); Z_hat (N,); uv_clean (N,2): the noise-free measurement in the
         camera's own (distorted) image)."""
         Z_true = None
-        if self.source == "pixels":
+        if self.source == "pixels" and self.tag is not None:
+            uv, visible = self.tag.measure(image, len(self.points_o))
+        elif self.source == "pixels":
             centroids, areas = self.detect(image, threshold=self.threshold, min_area=self.min_area,
                                            max_area=self.max_area)
             uv, visible = self.tracker.update(centroids, areas)
