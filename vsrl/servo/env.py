@@ -36,11 +36,13 @@ from vsrl.sim import poses
 from vsrl.sim.lighting import Lighting, LightingState
 from vsrl.sim.occluder import Occluder
 from vsrl.sim.plants import PlantError
+from vsrl.sim.scene_geometry import SceneGeometry, scene_geometry
 from vsrl.sim.start_distribution import StartError, draw_valid
 from vsrl.sim.status import Status
 from vsrl.sim.task import SceneConfig, make_environment
 from vsrl.vision import DepthEstimator, ExactFeatures, PixelNoise, PointTracker, transform_points
-from vsrl.vision.lens import CameraSettings, DistortionMaps, load_calibration
+from vsrl.vision.calibration_files import read_calibration
+from vsrl.vision.lens import CameraSettings, DistortionMaps
 from vsrl.vision.pipeline import FeaturePipeline
 
 RUNNING = "running"
@@ -123,13 +125,12 @@ def camera_settings(cfg: TaskConfig, source: str = "<config>") -> CameraSettings
                           "camera.distortion, not both", source, key, cam.calibration_file)
     path = _resolve(cam.calibration_file, source, key)
     try:
-        K, lens = load_calibration(path)
+        # Any problem of the file (format, keys, sizes, numbers, another image size) is a
+        # CalibrationFileError naming the file: bad input, exit 2.
+        cal = read_calibration(path, image_size=(cfg.scene.width, cfg.scene.height))
     except ValueError as err:
         raise ConfigError(str(err), source, key, cam.calibration_file) from None
-    if (K.width, K.height) != (cfg.scene.width, cfg.scene.height):
-        raise ConfigError(f"the calibration is for {K.width} x {K.height} images, the scene renders "
-                          f"{cfg.scene.width} x {cfg.scene.height} (scene.width, scene.height)",
-                          source, key, cam.calibration_file)
+    K, lens = cal.intrinsics, cal.distortion
     try:
         return CameraSettings(width=K.width, height=K.height, fovy_deg=cfg.scene.fovy_deg, fx=K.fu,
                               fy=K.fv, cx=K.u0, cy=K.v0, distortion=tuple(lens.coefficients.tolist()))
@@ -155,6 +156,31 @@ def _resolve(name: str, source: str, key: str) -> str:
         if path.is_file():
             return str(path.resolve())
     raise ConfigError("file not found", source, key, name)
+
+
+#: The keys of a task that name files: (section, key). controller.policy is resolved by
+#: vsrl.rl.policy_controller in the same places but the working directory.
+FILE_KEYS = (("scene", "model_file"), ("camera", "calibration_file"), ("controller", "policy"))
+
+
+def absolute_paths(cfg: TaskConfig, source: str) -> TaskConfig:
+    """``cfg`` with each relative file key (:data:`FILE_KEYS`) replaced by the absolute path it
+    resolves to from the task file ``source`` (:func:`_resolve`), so that a copy of the config
+    written elsewhere (the run folder's config.toml) names the same files from any working
+    directory. A name that resolves to no file stays as given: building the episode reports it."""
+    changes = {}
+    for section, key in FILE_KEYS:
+        table = getattr(cfg, section)
+        name = getattr(table, key)
+        if not name or Path(name).is_absolute():
+            continue
+        try:
+            path = _resolve(name, source, f"{section}.{key}")
+        except ConfigError:
+            continue
+        changes[section] = (table.model_copy(update={key: path}) if hasattr(table, "model_copy")
+                            else dataclasses.replace(table, **{key: path}))
+    return cfg.model_copy(update=changes) if changes else cfg
 
 
 class ServoEnv:
@@ -198,6 +224,11 @@ class ServoEnv:
             max_area=f.max_area_px,
             filter_iterations=f.filter_iterations, lens=self.lens,
             lens_ctrl=self.lens if cfg.camera.controller_distortion == "known" else None)
+        if cfg.scene.tag is not None:
+            # The "apriltag" target: its rendered features are the tag's corners (docs/tag.md).
+            from vsrl.vision.tag import TagDetector
+
+            self.features.tag = TagDetector(*cfg.scene.tag)
         self._measure_goal()
         # Exact features need no pixels: render only if something will show the images.
         self.task.render_images = f.source == "pixels" or cfg.run.rerun != "off"
@@ -279,12 +310,23 @@ class ServoEnv:
         tracked = self.uv_desired[self.tracked_index]
         self.area1 = Area.around(self.grid, tracked, cfg.rl.area1_cells)
         self.area2 = Area.around(self.grid, tracked, cfg.rl.area2_cells)
+        # Only a controller that switches on the areas needs them inside the grid (IBVS with
+        # a close desired pose must not need area overrides it never uses).
+        if controllers.get(cfg.controller.kind).two_step:
+            self.check_areas()
+
+    def check_areas(self) -> None:
+        """ConfigError unless both RL areas, centred on the tracked feature's desired cell,
+        lie inside the grid (the hybrid's switch; a Gym env's Eq 18 reward or area-1 goal)."""
+        cfg = self.config
         for key, area in (("rl.area1_cells", self.area1), ("rl.area2_cells", self.area2)):
             c0, r0, c1, r1 = area.bounds
             if c0 < 0 or r0 < 0 or c1 >= self.grid.ncols or r1 >= self.grid.nrows:
-                raise ConfigError(f"the area centred on the tracked feature's desired cell "
-                                  f"{area.center} leaves the {self.grid.ncols} x {self.grid.nrows} grid",
-                                  self.source, key, list(getattr(cfg.rl, key.split(".")[1])))
+                raise ConfigError(f"leaves the {self.grid.ncols} x {self.grid.nrows} grid, centred on "
+                                  f"the tracked feature's desired cell {area.center}",
+                                  self.source, key, list(getattr(cfg.rl, key.split(".")[1])),
+                                  related=("desired.position", "desired.rpy_deg", "rl.tracked_index",
+                                           "rl.cell_px", "scene.width", "scene.height"))
 
     def controller_context(self, rehearse: bool = True) -> controllers.ControllerContext:
         """What a controller builder needs of this task (``vsrl.servo.registry``)."""
@@ -323,6 +365,19 @@ class ServoEnv:
     def target_points_w(self) -> np.ndarray:
         return self.physics.target_points_w()
 
+    @property
+    def scene_geometry(self) -> SceneGeometry:
+        """The scene's visible geoms as meshes per body (``vsrl.sim.scene_geometry``), read off
+        the compiled model on first use, for the recorder."""
+        if getattr(self, "_scene_geometry", None) is None:
+            self._scene_geometry = scene_geometry(self.physics.model)
+        return self._scene_geometry
+
+    def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """World poses now of the bodies of :attr:`scene_geometry`: positions (B, 3) [m] and
+        quaternions (B, 4) (w, x, y, z)."""
+        return self.scene_geometry.body_poses(self.physics.data)
+
     def areas_px(self) -> list[tuple[str, tuple]]:
         """The areas of interest as named pixel rectangles (figures, recorder)."""
         return [("area 1", self.area1.pixel_rect(self.grid)), ("area 2", self.area2.pixel_rect(self.grid))]
@@ -332,7 +387,8 @@ class ServoEnv:
         K, cfg = self.intrinsics, self.config
         return dict(image_size=(cfg.scene.width, cfg.scene.height), fu=K.fu, fv=K.fv, u0=K.u0,
                     v0=K.v0, grid_cell_px=cfg.rl.cell_px, areas_px=self.areas_px(),
-                    desired_uv=self.uv_desired, target_points_w=self.target_points_w())
+                    desired_uv=self.uv_desired, target_points_w=self.target_points_w(),
+                    scene=self.scene_geometry.as_arrays(self.physics.data))
 
     # -- the episode -----------------------------------------------------------------------
     @property
