@@ -1,6 +1,6 @@
 """Command line: `python -m vsrl.sweep SWEEP.toml [--backend local|ray] [--workers N]
 [--out DIR] [--only AXIS=LABEL[,LABEL]] [--set KEY=VALUE] [--limit N] [--retry-errors]
-[--ray-address ADDR] [--summarize-only]`.
+[--ray-address ADDR] [--summarize-only] [--replot]`.
 
 Runs every point of a sweep (one episode each, rerun off, no figures), appends a JSON line per
 finished point to OUT/results.jsonl and rebuilds OUT/results.csv and OUT/summary.md from it.
@@ -46,6 +46,8 @@ def parse_args(argv):
     p.add_argument("--ray-working-dir", help="code folder to ship to a remote Ray cluster")
     p.add_argument("--note", default="", help="line added to summary.md (e.g. 'reduced run')")
     p.add_argument("--summarize-only", action="store_true", help="only rebuild results.csv / summary.md")
+    p.add_argument("--replot", action="store_true",
+                   help="run nothing, write no table: only redraw OUT/summary.png from results.jsonl")
     p.add_argument("--quiet", action="store_true")
     return p.parse_args(argv)
 
@@ -75,12 +77,8 @@ def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str 
                 f"{len(stale)} older records (task files edited since) are left out.")
     total = len(sweep.points)
     res.write_csv(records, out / "results.csv", sweep.axes)
-    from vsrl.experiments.figure import summary_figure
-
     order = sweep.level_order()
-    figure = summary_figure(records, sweep.axes, out / "summary.png", level_order=order,
-                            title=f"sweep {sweep.name}: {len(records)} of {total} episodes, seeds pooled",
-                            split=sweep.split)
+    figure = draw_summary(out, sweep, records)
     text = res.summary_markdown(records, name=sweep.name, axes=sweep.axes, total=total,
                                 machine=machine(), note=note, selection=selection, level_order=order,
                                 split=sweep.split)
@@ -88,6 +86,15 @@ def rebuild_tables(out: Path, sweep: spec.Sweep, note: str = "", selection: str 
         text = text.replace("\n### Per controller\n", "\n![summary](summary.png)\n\n### Per controller\n", 1)
     write_text_atomic(out / "summary.md", text)
     return records
+
+
+def draw_summary(out: Path, sweep: spec.Sweep, records: list[dict]) -> Path | None:
+    """OUT/summary.png from `records` (None when there is nothing to draw)."""
+    from vsrl.experiments.figure import summary_figure
+
+    return summary_figure(records, sweep.axes, out / "summary.png", level_order=sweep.level_order(),
+                          title=f"sweep {sweep.name}: {len(records)} of {len(sweep.points)} episodes, "
+                                "seeds pooled", split=sweep.split)
 
 
 def _selection(args) -> str:
@@ -114,6 +121,11 @@ def main(argv=None) -> int:
             return 2
     out = out_dir(sweep, args)
     out.mkdir(parents=True, exist_ok=True)
+    if args.replot:
+        figure = draw_summary(out, sweep, [r for r in res.read_records(out) if r["id"] in current_ids])
+        print(f"figure: {figure}" if figure else f"error: {out} holds no records of this sweep to draw",
+              file=sys.stdout if figure else sys.stderr)
+        return 0 if figure else 2
     if args.summarize_only:
         rebuild_tables(out, sweep, args.note, _selection(args), current_ids)
         print(f"summary: {out / 'summary.md'}")
