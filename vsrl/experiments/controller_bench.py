@@ -27,7 +27,8 @@ not registered in `vsrl.servo.registry`, or a policy without a file, is left out
 Outputs in OUT (default logs/bench/controllers): results.jsonl (one record per episode,
 resumable: a finished episode is not run again), starts.json, controllers.md (one table per
 disturbance: success rate, iterations median [IQR] over the successes, final position /
-orientation error, camera path length, fewest visible points, halts) and controllers.png.
+orientation error, camera path length, fewest visible points, halts) and controllers.png
+(`figure`). `--replot` runs nothing and redraws only OUT/controllers.png from OUT/results.jsonl.
 """
 
 from __future__ import annotations
@@ -275,37 +276,66 @@ def markdown(records: list[dict], *, starts: dict, skipped, meta: dict) -> str:
     return "\n".join(lines)
 
 
-def figure(records: list[dict], starts: dict, path: Path) -> Path:
-    import matplotlib
+#: What each disturbance's panel title says (DISTURBANCES' overrides, in words).
+DISTURBANCE_TITLES = {"none": "no disturbance, tolerance 1 px",
+                      "6.3": "Section 6.3: noise 10 px, calibration error, PnP depth x 0.3; tolerance 30 px"}
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def set_order(records: list[dict]) -> list[str]:
+    """The start sets present in `records`: the paper's starts, then their "_near" sets, then
+    any others sorted."""
+    present = {r["labels"]["start_set"] for r in records}
+    known = [*STARTS, *(f"{k}_near" for k in NEAR_TASKS)]
+    return [s for s in known if s in present] + sorted(present - set(known))
+
+
+def figure(records: list[dict], starts, path: Path) -> Path:
+    """controllers.png: per disturbance, the success rate [%] and the iterations to converge
+    (median, IQR over the successes) of every controller on every start set. A controller
+    with no success shows an "x" at 0; a median over fewer than `figure.FEW` successes of a
+    larger set is faded and hatched with its count k/n (`vsrl.experiments.figure`)."""
+    from . import figure as bars
+
+    plt = bars.plt
     stats = group(records)
     ctrls = list(dict.fromkeys(r["labels"]["controller"] for r in records))
     sets = list(starts)
-    fig, axes = plt.subplots(2, len(DISTURBANCES), figsize=(6 * len(DISTURBANCES), 7), squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, axes = plt.subplots(2, len(DISTURBANCES), figsize=(7.5 * len(DISTURBANCES), 8.2), squeeze=False)
     width = 0.8 / max(1, len(sets))
     x = np.arange(len(ctrls))
     for col, dist in enumerate(DISTURBANCES):
         for j, s in enumerate(sets):
-            rate = [stats[(dist, s, c)]["success"] / stats[(dist, s, c)]["n"] if (dist, s, c) in stats
-                    else np.nan for c in ctrls]
-            its = [stats[(dist, s, c)]["iterations"] if (dist, s, c) in stats else (np.nan,) * 3
-                   for c in ctrls]
+            cells = [stats.get((dist, s, c)) for c in ctrls]
+            n = [0 if st is None else st["n"] for st in cells]
+            k = [0 if st is None else st["success"] for st in cells]
+            its = [(np.nan,) * 3 if st is None else st["iterations"] for st in cells]
             med = np.array([t[0] for t in its])
-            err = np.array([[t[0] - t[1] for t in its], [t[2] - t[0] for t in its]])
-            axes[0, col].bar(x + j * width, rate, width, label=s)
-            axes[1, col].bar(x + j * width, med, width, yerr=np.nan_to_num(err), capsize=2, label=s)
-        for row, title in enumerate(("success rate", "iterations to converge (median, IQR)")):
+            spread = np.array([[t[0] - t[1] for t in its], [t[2] - t[0] for t in its]])
+            c = colors[j % len(colors)]
+            bars.rate_bars(axes[0, col], x + j * width, k, n, width, c, label=s)
+            bars.median_bars(axes[1, col], x + j * width, med, k, n, width, c, spread=spread)
+        for row, (title, ylabel) in enumerate((("success rate", "success [%]"),
+                                               ("iterations to converge (median, IQR)",
+                                                "iterations to converge\n(1 iteration = 1 s)"))):
             ax = axes[row, col]
-            ax.set_title(f"{title}, disturbance {dist}")
+            ax.set_title(f"{title}\n{DISTURBANCE_TITLES.get(dist, 'disturbance ' + dist)}", fontsize=10)
             ax.set_xticks(x + width * (len(sets) - 1) / 2, ctrls, rotation=35, ha="right", fontsize=8)
+            ax.set_xlim(-0.5 + width / 2, len(ctrls) - 0.5 + width * (len(sets) - 0.5))
+            ax.set_ylabel(ylabel)
+            ax.set_xlabel("controller")
             ax.grid(axis="y", alpha=0.3)
-        axes[0, col].set_ylim(0, 1.05)
-        axes[1, col].set_ylim(bottom=0)
-    axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
+        axes[0, col].set_ylim(0, 105)
+        bars.headroom(axes[1, col])
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    keys = bars.key_handles()
+    fig.legend(handles + keys, [f"start set {h}" for h in labels] + [h.get_label() for h in keys],
+               loc="upper left", bbox_to_anchor=(0.01, 1 - 0.32 / fig.get_figheight()),
+               ncol=len(sets) + 2, fontsize=8)
+    fig.suptitle(f"Controller bench: {len(records)} episodes on {BASE_TASK.stem} "
+                 "(UR5, exact projection + pixel noise)", x=0.01, ha="left", va="top",
+                 y=1 - 0.08 / fig.get_figheight(), fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / fig.get_figheight()))
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)
     return path
@@ -326,6 +356,8 @@ def parse_args(argv):
     p.add_argument("--pixels", action="store_true", help="rendered features instead of the exact projection")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="a config override for every episode (after the bench's own)")
+    p.add_argument("--replot", action="store_true",
+                   help="run nothing, write no table: only redraw OUT/controllers.png from OUT/results.jsonl")
     p.add_argument("--quiet", action="store_true")
     return p.parse_args(argv)
 
@@ -338,6 +370,13 @@ def main(argv=None) -> int:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
+    if args.replot:
+        records = res.read_records(args.out)
+        if not records:
+            print(f"error: {args.out} holds no results.jsonl records to draw", file=sys.stderr)
+            return 2
+        print(f"figure: {figure(records, set_order(records), args.out / 'controllers.png')}")
+        return 0
     if args.seeds < 0 or args.workers < 1 or args.max_iterations < 1:
         print("error: --seeds must be >= 0, --workers and --max-iterations >= 1", file=sys.stderr)
         return 2

@@ -66,6 +66,12 @@ def median_bars(ax, x, median, successes, totals, width, color, *, spread=None, 
                 clip_on=False, zorder=4)
 
 
+def headroom(ax, fraction: float = 0.2) -> None:
+    """y from 0 to the drawn data's top plus ``fraction`` of it: room for the k/n labels."""
+    top = ax.dataLim.y1
+    ax.set_ylim(0, top * (1 + fraction) if np.isfinite(top) and top > 0 else 1)
+
+
 def key_handles(few: int = FEW) -> list:
     """Legend entries explaining the two symbols."""
     return [Line2D([], [], ls="", marker=NO_SUCCESS, color="0.2", ms=6, mew=1.8,
@@ -121,8 +127,7 @@ def summary_figure(records: list[dict], axes: list[str], path: Path, title: str 
                 ax.grid(axis="y", alpha=0.3)
                 ax.set_ylabel(ylabel, fontsize=9)
             top[col].set_ylim(0, 105)
-            bottom[col].set_ylim(bottom=0)
-            bottom[col].margins(y=0.12)  # room for the k/n labels above faded bars
+            headroom(bottom[col])
             if prefix:
                 top[col].set_title(prefix, fontsize=9, loc="left")
     handles, labels = panels[0, 0].get_legend_handles_labels()
