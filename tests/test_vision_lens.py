@@ -105,7 +105,7 @@ def test_calibration_files_in_opencv_yaml_and_json(tmp_path):
       "distortion_coefficients": [0, 0, 0, 0]}, "camera_matrix must be 3 x 3"),
     ({"image_width": 640, "image_height": 480, "camera_matrix": np.eye(3).tolist(),
       "distortion_coefficients": [0.1]}, "at least 4"),
-    ({"image_width": 640, "image_height": 480, "camera_matrix": (-np.eye(3)).tolist(),
+    ({"image_width": 640, "image_height": 480, "camera_matrix": [[-1, 0, 0], [0, 1, 0], [0, 0, 1]],
       "distortion_coefficients": [0, 0, 0, 0]}, "fu must be a positive"),
 ])
 def test_bad_calibration_files_name_the_file_and_key(tmp_path, content, message):

@@ -172,7 +172,7 @@ def run_task(config: "TaskConfig | str | Path", seed: int | None = None, out: st
     out_dir = None if out is None else Path(out)
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
-        task_run.write_config(cfg, out_dir)
+        task_run.write_config(cfg, out_dir, src)
     # One torch thread, as the command line and the sweeps run (torch's pool fights the
     # renderer's threads), restored afterwards.
     threads = torch.get_num_threads()

@@ -121,7 +121,7 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
 
     # torch's worker threads fight llvmpipe's render threads: one is plenty here.
     torch.set_num_threads(1)
-    write_config(cfg, out)
+    write_config(cfg, out, str(args.task))
     try:
         # A resumed run starts from the checkpoint's network: no rehearsal warm start.
         ep = build_episode(cfg, str(args.task), rehearse=resume is None)

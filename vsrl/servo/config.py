@@ -534,8 +534,13 @@ def _deep_copy(d: Any) -> Any:
 
 
 def to_toml(config: TaskConfig) -> str:
-    """The resolved config as TOML (None values dropped), so a run can be repeated from it."""
-    return tomli_w.dumps(_to_toml(TaskConfig, config))
+    """The resolved config as TOML (None values dropped), so a run can be repeated from it.
+    With a calibration file, the default ``camera.distortion`` (zeros) is left out: the file
+    gives the lens (fx, fy, cx, cy are None then, so they are not written either)."""
+    table = _to_toml(TaskConfig, config)
+    if config.camera.calibration_file and not any(config.camera.distortion):
+        table["camera"].pop("distortion", None)
+    return tomli_w.dumps(table)
 
 
 def load_text(text: str, source: str = "<config>", overrides: list[str] | None = None) -> TaskConfig:

@@ -29,8 +29,15 @@ class Outcome:
     summary: dict
 
 
-def write_config(cfg: TaskConfig, out: Path) -> None:
-    """config.toml: the resolved config, so ``vsrl run out/config.toml`` repeats the run."""
+def write_config(cfg: TaskConfig, out: Path, source: str | None = None) -> None:
+    """config.toml: the resolved config, so ``vsrl run out/config.toml`` repeats the run. With
+    ``source`` (the task file the config came from), the files it names by relative paths
+    (scene.model_file, camera.calibration_file, controller.policy) are written as the absolute
+    paths they resolve to, so the copy reruns from any folder."""
+    if source is not None:
+        from vsrl.servo.env import absolute_paths
+
+        cfg = absolute_paths(cfg, source)
     (out / "config.toml").write_text(to_toml(cfg))
 
 

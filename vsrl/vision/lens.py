@@ -1,4 +1,5 @@
-"""Lens distortion (Brown-Conrady, OpenCV's 5-coefficient model) and calibration files.
+"""Lens distortion (Brown-Conrady, OpenCV's 5-coefficient model); calibration files are read
+by :mod:`vsrl.vision.calibration_files`.
 
 A real camera's image of a point at normalised pinhole coordinates ``(x, y)`` (Eq 6) lands at
 
@@ -19,7 +20,6 @@ feature pipeline's border rejection is what keeps it out of the measurement.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -139,67 +139,14 @@ class DistortionMaps:
 
 
 def load_calibration(path: str | Path) -> tuple[Intrinsics, Distortion]:
-    """Intrinsics and distortion from a calibration file in OpenCV's layout.
+    """Intrinsics and distortion from a calibration file: ROS camera_info YAML, OpenCV
+    FileStorage YAML/XML/JSON or ViSP XML, told apart by content
+    (:func:`vsrl.vision.calibration_files.read_calibration`). Raises ValueError
+    (``CalibrationFileError``) naming the file and what is wrong."""
+    from .calibration_files import read_calibration
 
-    YAML/XML (``cv2.FileStorage``, as written by OpenCV's calibration sample and ROS's
-    camera_calibration): ``image_width``, ``image_height``, ``camera_matrix`` (3 x 3) and
-    ``distortion_coefficients`` (4, 5 or more values; the first five are used). JSON: the
-    same keys, with matrices either as nested lists or as ``{"rows", "cols", "data"}``.
-    Raises ValueError naming the file and the missing or malformed key.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: calibration file not found")
-    if path.suffix.lower() == ".json":
-        try:
-            raw = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON ({exc})") from None
-        get = raw.get
-        width, height = get("image_width"), get("image_height")
-        K, dist = _matrix(path, "camera_matrix", get("camera_matrix")), \
-            _matrix(path, "distortion_coefficients", get("distortion_coefficients"))
-    else:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-        if not fs.isOpened():
-            raise ValueError(f"{path}: OpenCV cannot read it as a YAML/XML calibration file")
-        try:
-            width, height = (fs.getNode(k).real() if not fs.getNode(k).empty() else None
-                             for k in ("image_width", "image_height"))
-            K = fs.getNode("camera_matrix").mat()
-            dist = fs.getNode("distortion_coefficients").mat()
-        finally:
-            fs.release()
-    for key, value in (("image_width", width), ("image_height", height)):
-        if value is None or not float(value).is_integer() or value <= 0:
-            raise ValueError(f"{path}: {key} must be a positive integer, got {value!r}")
-    if K is None or np.shape(K) != (3, 3):
-        raise ValueError(f"{path}: camera_matrix must be 3 x 3, got {None if K is None else np.shape(K)}")
-    if dist is None or np.size(dist) < 4:
-        raise ValueError(f"{path}: distortion_coefficients needs at least 4 values (k1 k2 p1 p2 [k3])")
-    K = np.asarray(K, dtype=float)
-    d = np.zeros(5)
-    flat = np.asarray(dist, dtype=float).ravel()[:5]
-    d[:flat.size] = flat
-    try:
-        intr = Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], int(width), int(height))
-        return intr, Distortion(*d)
-    except (ValueError, _checks.SettingError) as exc:
-        raise ValueError(f"{path}: {exc}") from None
-
-
-def _matrix(path: Path, key: str, value):
-    if value is None:
-        return None
-    if isinstance(value, dict):
-        try:
-            return np.asarray(value["data"], dtype=float).reshape(int(value["rows"]), int(value["cols"]))
-        except (KeyError, ValueError, TypeError):
-            raise ValueError(f"{path}: {key} must hold rows, cols and data") from None
-    try:
-        return np.asarray(value, dtype=float)
-    except (ValueError, TypeError):
-        raise ValueError(f"{path}: {key} is not a numeric matrix") from None
+    cal = read_calibration(path)
+    return cal.intrinsics, cal.distortion
 
 
 @dataclass(frozen=True)
@@ -265,9 +212,10 @@ class CameraFileSettings:
         fx, fy, cx, cy: intrinsics [px] that replace the field of view (all four or none; the
             principal point must lie in the image: checked by :class:`CameraSettings`).
         distortion: Brown-Conrady (k1, k2, p1, p2, k3), checked not to fold the image.
-        calibration_file: an OpenCV calibration (YAML/XML/JSON: image_width, image_height,
-            camera_matrix, distortion_coefficients; relative to the task file) that gives all of
-            them instead; its image size must be the scene's (read by the servo environment).
+        calibration_file: a calibration file (ROS camera_info YAML, OpenCV YAML/XML/JSON or
+            ViSP XML: ``vsrl.vision.calibration_files``; relative to the task file) that gives
+            all of them instead; its image size must be the scene's (read by the servo
+            environment).
         controller_distortion: ``"known"``: the measured pixels are undistorted
             (cv2.undistortPoints) before the controller sees them; ``"ignored"``: they are
             handed over distorted. The calibration error of the disturbances applies to the
