@@ -54,3 +54,32 @@ def count_rows(path: str | Path, entity: str, component: str) -> int:
             if component in batch.schema.names:
                 n += batch.num_rows - batch.column(component).null_count
     return n
+
+
+def count_static_rows(path: str | Path, entity: str, component: str) -> int:
+    """Number of static rows on `entity` that carry `component` (e.g. "Mesh3D:vertex_positions")."""
+    n = 0
+    for chunk in _chunks(path):
+        if chunk.entity_path.lstrip("/") == entity.lstrip("/") and chunk.is_static:
+            batch = chunk.to_record_batch()
+            if component in batch.schema.names:
+                n += batch.num_rows - batch.column(component).null_count
+    return n
+
+
+def read_transforms(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Temporal `rr.Transform3D` rows of `entity` with translation and quaternion: iteration (T,),
+    translations (T, 3) and quaternions (T, 4) (x, y, z, w), sorted by iteration."""
+    its, trans, quats = [], [], []
+    for chunk in _chunks(path):
+        if chunk.entity_path.lstrip("/") != entity.lstrip("/") or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        if "Transform3D:translation" not in batch.schema.names:
+            continue
+        its.extend(batch.column("iteration").cast("int64").to_pylist())
+        trans.extend(row[0] for row in batch.column("Transform3D:translation").to_pylist())
+        quats.extend(row[0] for row in batch.column("Transform3D:quaternion").to_pylist())
+    order = np.argsort(its, kind="stable")
+    return (np.asarray(its, dtype=np.int64)[order], np.asarray(trans, dtype=np.float64)[order],
+            np.asarray(quats, dtype=np.float64)[order])

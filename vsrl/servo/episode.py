@@ -112,7 +112,7 @@ def _record(recorder, env: ServoEnv, obs: ServoStep, twist: np.ndarray, info, dt
         recorder.log_iteration(
             iteration=k, t=(k - 1) * dt, image=obs.image, uv=obs.features.uv,
             visible=obs.features.visible, wMc=env.world_camera_pose(obs),
-            link_positions_w=env.link_positions(), twist=twist, error_norm=obs.error_norm,
+            body_poses_w=env.body_poses(), twist=twist, error_norm=obs.error_norm,
             delta=info.delta, step=info.step, reward=float(info.reward), q_values=info.q_values)
         return True
     except Exception as err:  # noqa: BLE001 - telemetry must never stop the servo

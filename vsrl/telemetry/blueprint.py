@@ -19,6 +19,9 @@ GRID = f"{IMAGE}/grid"
 AREAS = f"{IMAGE}/areas"
 ARM = f"{WORLD}/arm"
 TARGET = f"{WORLD}/target"
+# The simulated scene's geometry: a transform per body at SCENE/<body>, its meshes below it
+# (SCENE/<body>/<geom>); paths built by scene_body_path and scene_mesh_path.
+SCENE = f"{WORLD}/scene"
 # Time series, grouped as the blueprint's views show them.
 METRICS = "metrics"
 ERROR_NORM = f"{METRICS}/error_norm"
@@ -33,8 +36,24 @@ REWARD = f"{RL}/reward"
 Q_VALUES = f"{RL}/q"
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """3D scene and camera image on the left, time series (error, twist, switching, RL) on the right."""
+def scene_body_path(body: str) -> str:
+    """Entity path of a scene body (its transform): SCENE/<body>, the name escaped for rerun."""
+    from rerun import escape_entity_path_part
+
+    return f"{SCENE}/{escape_entity_path_part(body)}"
+
+
+def scene_mesh_path(body: str, geom: str) -> str:
+    """Entity path of one geom's mesh, below its body's transform."""
+    from rerun import escape_entity_path_part
+
+    return f"{scene_body_path(body)}/{escape_entity_path_part(geom)}"
+
+
+def default_blueprint(eye=None) -> rrb.Blueprint:
+    """3D scene and camera image on the left, time series (error, linear and angular twist,
+    switching, RL) on the right. eye: optional (position (3,), look_target (3,)) [m] in the
+    world frame, the 3D view's initial camera (default: rerun frames the whole scene)."""
     # Deferred: the recorder imports the paths above at module level, and a run without rerun
     # (mode "off") must not pay for importing rerun.
     import rerun.blueprint as rrb
@@ -42,12 +61,14 @@ def default_blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(name="scene", origin=WORLD),
+                rrb.Spatial3DView(name="scene", origin=WORLD, **_eye_controls(rrb, eye)),
                 rrb.Spatial2DView(name="camera image", origin=IMAGE),
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="error norm [px]", origin=ERROR_NORM),
-                rrb.TimeSeriesView(name="twist [m/s, rad/s]", origin=TWIST),
+                # One unit per plot: m/s and rad/s on one axis hid the smaller of the two.
+                rrb.TimeSeriesView(name="linear twist v [m/s]", origin=TWIST_LINEAR),
+                rrb.TimeSeriesView(name="angular twist w [rad/s]", origin=TWIST_ANGULAR),
                 rrb.TimeSeriesView(name="delta / step", origin=SWITCHING),
                 rrb.TimeSeriesView(name="reward / Q", origin=RL),
             ),
@@ -55,3 +76,12 @@ def default_blueprint() -> rrb.Blueprint:
         ),
         collapse_panels=True,
     )
+
+
+def _eye_controls(rrb, eye) -> dict:
+    if eye is None:
+        return {}
+    position, target = eye
+    return {"eye_controls": rrb.EyeControls3D(position=[float(x) for x in position],
+                                              look_target=[float(x) for x in target],
+                                              eye_up=[0.0, 0.0, 1.0])}

@@ -70,8 +70,9 @@ class RerunRecorder(Recorder):
     Entity paths are listed in `vsrl.telemetry.blueprint`.
     jpeg_quality: JPEG quality of the camera image (None logs raw pixels, ~7x larger);
     image_every: log the image every n-th call only (the rest of the data is logged every call);
-    scalar_flush_every: time series are buffered and sent in columns every n calls (and at close),
-    so a live viewer lags by up to n iterations.
+    scalar_flush_every: time series and the scene's body poses are buffered and sent in columns
+    every n calls (and at close), so a live viewer's plots and arm lag by up to n iterations
+    (one ``rr.log`` per body and iteration costs ~0.12 ms on the writer, ~8x a column's share).
     background: convert, compress and send on a writer thread (in call order, at most
     `queue_size` iterations behind; `close` waits for all of it), so JPEG encoding overlaps the
     next physics step and render instead of adding to the loop; False writes in the caller.
@@ -105,6 +106,12 @@ class RerunRecorder(Recorder):
         self.image_every = max(1, int(image_every))
         self.scalar_flush_every = max(1, int(scalar_flush_every))
         self._scalars = ScalarColumns()
+        # The scene of log_setup(scene=...): entity paths of the moving bodies, their buffered
+        # poses (iteration, t, positions (M, 3), quaternions xyzw (M, 4)), and the body count.
+        self._moving_paths: list[str] = []
+        self._moving_index = np.zeros(0, dtype=np.int64)
+        self._scene_bodies = 0
+        self._poses: list = []
         self.complete = True
         self.failures = 0
         self.frames = 0
@@ -182,6 +189,7 @@ class RerunRecorder(Recorder):
         desired_uv=None,
         target_points_w=None,
         image_plane_distance_m: float = 0.1,
+        scene=None,
     ) -> None:
         """Log the data that does not change during the episode, as static.
 
@@ -189,9 +197,18 @@ class RerunRecorder(Recorder):
         grid_cell_px [px] RL grid cell (drawn as lines on the image); areas_px labelled rectangles
         (see `areas.normalize_areas`); desired_uv (N, 2) [px]; target_points_w (N, 3) [m] in the
         world frame; image_plane_distance_m [m] depth at which the viewer draws the image plane.
+        scene: the simulated scene's geometry, a dict of plain arrays: ``bodies`` (B,) names,
+        ``moving`` (B,) bool, ``positions`` (B, 3) [m] and ``quaternions_wxyz`` (B, 4) of the
+        bodies in the world now, and ``meshes``: dicts with ``name``, ``body`` (index into
+        ``bodies``), ``vertices`` (V, 3) [m] and ``normals`` (V, 3) in the body frame, ``faces``
+        (F, 3) vertex indices, ``rgba`` (4,) in [0, 1]. The meshes and the fixed bodies' poses
+        are logged once, as static; the moving bodies' poses are the ``body_poses_w`` of every
+        `log_iteration`.
         """
         self._submit(self._log_setup, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv,
                      target_points_w, image_plane_distance_m)
+        if scene is not None:
+            self._submit(self._log_scene, scene)
 
     def _log_setup(self, image_size, fu, fv, u0, v0, grid_cell_px, areas_px, desired_uv, target_points_w,
                    image_plane_distance_m) -> None:
@@ -235,6 +252,33 @@ class RerunRecorder(Recorder):
         self._name_series(paths.TWIST_LINEAR, ["vx [m/s]", "vy [m/s]", "vz [m/s]"])
         self._name_series(paths.TWIST_ANGULAR, ["wx [rad/s]", "wy [rad/s]", "wz [rad/s]"])
 
+    def _log_scene(self, scene) -> None:
+        """Static meshes under one transform per body; the fixed bodies' transforms static too."""
+        rr = self._rr
+        names = [str(b) or f"body_{i}" for i, b in enumerate(scene["bodies"])]
+        moving = np.asarray(scene["moving"], dtype=bool).reshape(len(names))
+        positions = np.asarray(scene["positions"], dtype=np.float64).reshape(len(names), 3)
+        quats = np.asarray(scene["quaternions_wxyz"], dtype=np.float64).reshape(len(names), 4)
+        paths_ = [paths.scene_body_path(n) for n in names]
+        for i in np.flatnonzero(~moving):
+            # Not for a moving body: in rerun a static component shadows every temporal one.
+            self._log(paths_[i], lambda i=i: rr.Transform3D(
+                translation=positions[i], quaternion=rr.Quaternion(xyzw=quats[i, [1, 2, 3, 0]])), static=True)
+        world_points = []
+        for mesh in scene["meshes"]:
+            body = int(mesh["body"])
+            self._log(paths.scene_mesh_path(names[body], str(mesh["name"])), lambda mesh=mesh: _mesh3d(rr, mesh),
+                      static=True)
+            if names[body] != "world":  # MuJoCo's body 0: the floor, table, pedestal
+                v = np.asarray(mesh["vertices"], dtype=np.float64).reshape(-1, 3)
+                world_points.append(v @ _quat_matrix(quats[body]).T + positions[body])
+        self._moving_paths = [p for p, m in zip(paths_, moving) if m]
+        self._moving_index = np.flatnonzero(moving)
+        self._scene_bodies = len(names)
+        if world_points:
+            # A view that frames the robot and the target, not the whole floor.
+            self._call(self._rec.send_blueprint, paths.default_blueprint(eye=_eye(np.concatenate(world_points))))
+
     def _name_series(self, entity: str, names: list[str]) -> None:
         rr = self._rr
         self._log(entity, lambda: rr.SeriesLines(names=names), static=True)
@@ -252,6 +296,7 @@ class RerunRecorder(Recorder):
         visible=None,
         wMc=None,
         link_positions_w=None,
+        body_poses_w=None,
         twist=None,
         error_norm: float | None = None,
         delta: int | None = None,
@@ -264,16 +309,20 @@ class RerunRecorder(Recorder):
         image (H, W, 3) or (H, W) uint8, JPEG-compressed unless jpeg_quality is None; uv (N, 2) [px]
         with NaN rows for invisible points and visible (N,) bool (only visible points are drawn);
         wMc (4, 4) camera optical frame in world [m]; link_positions_w (K, 3) [m] joint origins
-        base-to-tool drawn as one polyline; twist (6,) [m/s, rad/s]; error_norm [px]; delta, step
-        ints; reward (NaN/None skipped); q_values (A,) Q-value per action.
+        base-to-tool drawn as one polyline (a skeleton, for callers without a scene);
+        body_poses_w (positions (B, 3) [m], quaternions (B, 4) w x y z) of the bodies of
+        log_setup's ``scene`` in its order (only the moving ones are logged); twist (6,)
+        [m/s, rad/s]; error_norm [px]; delta, step ints; reward (NaN/None skipped); q_values (A,)
+        Q-value per action.
         """
         start = time.perf_counter()
         if self._jobs is not None:
             # The writer reads the arrays later: copy them (the camera reuses its pixel buffer).
             image, uv, visible, wMc, link_positions_w, twist, q_values = (
                 _copied(a) for a in (image, uv, visible, wMc, link_positions_w, twist, q_values))
+            body_poses_w = _copied_pair(body_poses_w)
         self._submit(self._iteration_job, iteration, t, image, uv, visible, wMc, link_positions_w,
-                     twist, error_norm, delta, step, reward, q_values)
+                     body_poses_w, twist, error_norm, delta, step, reward, q_values)
         self.seconds_logging += time.perf_counter() - start
 
     def _iteration_job(self, *args) -> None:
@@ -282,9 +331,10 @@ class RerunRecorder(Recorder):
         self.frames += 1
         if self.frames % self.scalar_flush_every == 0:
             self._flush_scalars()
+            self._flush_poses()
 
-    def _log_iteration(self, iteration, t, image, uv, visible, wMc, link_positions_w, twist,
-                       error_norm, delta, step, reward, q_values) -> None:
+    def _log_iteration(self, iteration, t, image, uv, visible, wMc, link_positions_w, body_poses_w,
+                       twist, error_norm, delta, step, reward, q_values) -> None:
         rr, rec = self._rr, self._rec
         self._call(rec.set_time, "iteration", sequence=int(iteration))
         self._call(rec.set_time, "sim_time", duration=float(t))
@@ -316,6 +366,12 @@ class RerunRecorder(Recorder):
             if paths.Q_VALUES not in self._series_named:
                 self._name_series(paths.Q_VALUES, [f"Q(a{k})" for k in range(len(q))])
             series.add(paths.Q_VALUES, iteration, t, q)
+        if body_poses_w is not None and self._moving_paths:  # last: bad poses lose nothing else
+            positions, quats = body_poses_w
+            b = self._scene_bodies
+            positions = np.asarray(positions, dtype=np.float64).reshape(b, 3)[self._moving_index]
+            quats = np.asarray(quats, dtype=np.float64).reshape(b, 4)[self._moving_index]
+            self._poses.append((int(iteration), float(t), positions, quats[:, [1, 2, 3, 0]]))
 
     def _flush_scalars(self) -> None:
         rr = self._rr
@@ -331,6 +387,29 @@ class RerunRecorder(Recorder):
                         [values.shape[1]] * len(its)),
                     strict=True,
                 )
+
+            self._call(send)
+
+    def _flush_poses(self) -> None:
+        """The buffered poses of the moving bodies: one Transform3D column per body."""
+        rows, self._poses = self._poses, []
+        if rows:
+            self._call(self._send_poses, rows)
+
+    def _send_poses(self, rows) -> None:
+        rr = self._rr
+        its = np.array([r[0] for r in rows], dtype=np.int64)
+        ts = np.array([r[1] for r in rows], dtype=np.float64)
+        positions = np.stack([r[2] for r in rows])  # (T, M, 3)
+        quats = np.stack([r[3] for r in rows])  # (T, M, 4) x y z w
+        indexes = [rr.TimeColumn("iteration", sequence=its), rr.TimeColumn("sim_time", duration=ts)]
+        for j, path in enumerate(self._moving_paths):
+
+            def send(path=path, j=j):
+                self._rec.send_columns(
+                    path, indexes=indexes,
+                    columns=rr.Transform3D.columns(translation=positions[:, j], quaternion=quats[:, j]),
+                    strict=True)
 
             self._call(send)
 
@@ -359,6 +438,7 @@ class RerunRecorder(Recorder):
             self._jobs.put(None)
             self._writer.join()
         self._flush_scalars()
+        self._flush_poses()
         self._call(self._rec.flush, timeout_sec=30.0)
         self._call(self._rec.disconnect)
         if self.mode == "save" and not (self.path.is_file() and self.path.stat().st_size > 0):
@@ -375,6 +455,50 @@ def _copied(value):
         return np.array(value)
     except Exception:  # noqa: BLE001 - e.g. ragged lists
         return value
+
+
+def _mesh3d(rr, mesh):
+    """One geom's mesh (a dict of log_setup's ``scene``) as a Mesh3D in its body's frame."""
+    rgba = np.round(255.0 * np.clip(np.asarray(mesh["rgba"], dtype=np.float64).reshape(4), 0.0, 1.0))
+    normals = mesh.get("normals")
+    return rr.Mesh3D(
+        vertex_positions=np.asarray(mesh["vertices"], dtype=np.float32).reshape(-1, 3),
+        triangle_indices=np.asarray(mesh["faces"], dtype=np.uint32).reshape(-1, 3),
+        vertex_normals=None if normals is None else np.asarray(normals, dtype=np.float32).reshape(-1, 3),
+        albedo_factor=rgba.astype(np.uint8))
+
+
+def _quat_matrix(q_wxyz) -> np.ndarray:
+    """Rotation matrix (3, 3) of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = (float(c) for c in q_wxyz)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+#: Direction [world, z up] from which the 3D view first looks at the scene: from the side of
+#: the arm's -y, in front of it and above, so the arm's profile and the target are both seen.
+_EYE_DIRECTION = np.array([0.55, -1.0, 0.6]) / np.linalg.norm([0.55, -1.0, 0.6])
+
+
+def _eye(points_w: np.ndarray):
+    """(eye position, look target) [m] that frame points (N, 3) [m]: the target their box's
+    centre, the eye along _EYE_DIRECTION at 1.6 box diagonals (a ~35 deg view holds it)."""
+    lo, hi = points_w.min(axis=0), points_w.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    distance = 1.6 * max(float(np.linalg.norm(hi - lo)), 0.1)
+    return centre + distance * _EYE_DIRECTION, centre
+
+
+def _copied_pair(value):
+    """`_copied` of a (positions, quaternions) pair; anything else is passed on as it is."""
+    if value is None:
+        return None
+    try:
+        positions, quats = value
+    except Exception:  # noqa: BLE001 - counted as a failed write on the writer
+        return value
+    return _copied(positions), _copied(quats)
 
 
 def _grid_lines(w: int, h: int, cell: float) -> list[np.ndarray]:
