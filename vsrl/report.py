@@ -2,17 +2,18 @@
 
 Table 3 over seeds (the default):
 `python -m vsrl.report [--seeds N] [--first-seed S] [--workers W] [--out DIR]
-[--max-iterations N] [--set KEY=VALUE] [--summarize-only] [--retry-errors]
+[--max-iterations N] [--set KEY=VALUE] [--summarize-only] [--replot [PNG]] [--retry-errors]
 [--backend local|ray] [--ray-address ADDR] [--quiet]`
 
 Runs the Section 6.3 pair (tasks/6_3_hybrid.toml and tasks/6_3_ibvs.toml) on seeds S..S+N-1,
 one episode per (controller, seed), on a local process pool or Ray, appending each finished
 episode to OUT/results.jsonl (the resume state), then writes OUT/report.md, OUT/results.json
-and OUT/table3.png from those records. Restarting the same command resumes: an episode whose
-id (task text and overrides) is already recorded is not run again. Ctrl-C or SIGTERM stops
-the running episodes, keeps the finished ones and still writes the (partial) report. Exit
-codes: 0 done (episodes that raised are recorded as status "error"), 2 bad arguments, 130
-interrupted. The study itself is `vsrl.experiments.table3_report`.
+and OUT/table3.png from those records (`--replot [PNG]` runs nothing and only redraws the
+figure, to PNG or OUT/table3.png, from OUT/results.json). Restarting the same command resumes:
+an episode whose id (task text and overrides) is already recorded is not run again. Ctrl-C or
+SIGTERM stops the running episodes, keeps the finished ones and still writes the (partial)
+report. Exit codes: 0 done (episodes that raised are recorded as status "error"), 2 bad
+arguments, 130 interrupted. The study itself is `vsrl.experiments.table3_report`.
 
 The controller bench: `python -m vsrl.report controllers [options]`, the same as
 `python -m vsrl.bench controllers` (`vsrl.experiments.controller_bench`).
@@ -50,6 +51,8 @@ def parse_args(argv):
                    help="extra config override for both tasks (repeatable)")
     p.add_argument("--summarize-only", action="store_true",
                    help="run nothing; rebuild the report from OUT/results.jsonl")
+    p.add_argument("--replot", nargs="?", const="", default=None, type=str, metavar="PNG",
+                   help="run nothing: redraw the figure (PNG, default OUT/table3.png) from OUT/results.json")
     p.add_argument("--retry-errors", action="store_true", help="run episodes stored as errors again")
     p.add_argument("--backend", choices=["local", "ray"], default="local",
                    help="local process pool (default) or Ray")
@@ -65,6 +68,15 @@ def main(argv=None) -> int:
 
         return controllers_main(argv[1:])
     args = parse_args(argv)
+    if args.replot is not None:
+        from vsrl.experiments.table3_report import replot
+
+        try:
+            print(f"figure: {replot(args.out, Path(args.replot) if args.replot else None)}")
+        except ReportError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return EXIT_USAGE
+        return EXIT_OK
     if args.seeds < 1:
         print(f"error: --seeds must be >= 1, got {args.seeds}", file=sys.stderr)
         return EXIT_USAGE

@@ -290,10 +290,21 @@ def set_order(records: list[dict]) -> list[str]:
 
 
 def figure(records: list[dict], starts, path: Path) -> Path:
-    """controllers.png: per disturbance, the success rate [%] and the iterations to converge
-    (median, IQR over the successes) of every controller on every start set. A controller
-    with no success shows an "x" at 0; a median over fewer than `figure.FEW` successes of a
-    larger set is faded and hatched with its count k/n (`vsrl.experiments.figure`)."""
+    """Write controllers.png (`figure_of`) to ``path``; returns it."""
+    from .figure import plt
+
+    fig = figure_of(records, starts)
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
+    return path
+
+
+def figure_of(records: list[dict], starts):
+    """The controllers.png figure: per disturbance, the success rate [%] and the iterations to
+    converge (median, IQR over the successes) of every controller on every start set (the
+    order of ``starts``). A controller with no success shows an "x" at 0; a median over fewer
+    than `figure.FEW` successes of a larger set is faded and hatched with its count k/n
+    (`vsrl.experiments.figure`)."""
     from . import figure as bars
 
     plt = bars.plt
@@ -336,9 +347,7 @@ def figure(records: list[dict], starts, path: Path) -> Path:
                  "(UR5, exact projection + pixel noise)", x=0.01, ha="left", va="top",
                  y=1 - 0.08 / fig.get_figheight(), fontsize=11)
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / fig.get_figheight()))
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
-    plt.close(fig)
-    return path
+    return fig
 
 
 def parse_args(argv):

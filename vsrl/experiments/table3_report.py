@@ -13,6 +13,7 @@ written atomically. The statistics are the pure functions of `vsrl.experiments.t
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import os
 import sys
 from collections.abc import Sequence
@@ -378,8 +379,10 @@ def render_figure(summary: dict, path: Path) -> Path:
     n = len(summary["header"]["seeds"])
     e = summary["episodes"]
     partial = f", partial: {e['finished']} of {e['expected']} episodes" if e["partial"] else ""
-    return make_band_figure(bands, paper, path, title=f"Table 3 over {n} seeds: median and IQR{partial}",
-                            levels={"30 px stop": 30.0, f"{CROSS_LEVEL_PX:.0f} px crossing level": CROSS_LEVEL_PX})
+    tasks = " vs ".join(Path(t).stem for t in summary["header"]["tasks"].values())
+    return make_band_figure(bands, paper, path,
+                            title=f"Table 3 ({tasks}) over {n} seeds: median and IQR{partial}",
+                            levels={"30 px stop (controller.tolerance_px)": 30.0, f"{CROSS_LEVEL_PX:.0f} px crossing level": CROSS_LEVEL_PX})
 
 
 def _write_png_atomic(path: Path, render) -> Path:
@@ -393,6 +396,18 @@ def _write_png_atomic(path: Path, render) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def replot(out: Path, png: Path | None = None) -> Path:
+    """Redraw the figure (default OUT/table3.png) from OUT/results.json alone: no episode,
+    no report. ReportError when OUT holds no results.json."""
+    source = Path(out) / "results.json"
+    try:
+        summary = json.loads(source.read_text())
+    except (OSError, ValueError) as err:
+        raise ReportError(f"{source}: cannot read a Table 3 summary to draw ({err})") from None
+    png = Path(png) if png is not None else Path(out) / "table3.png"
+    return _write_png_atomic(png, lambda tmp: render_figure(summary, tmp))
 
 
 def write_outputs(summary: dict, out: Path) -> None:

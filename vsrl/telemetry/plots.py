@@ -29,7 +29,7 @@ def run_figures(
     desired_xyz_o=None,
     desired_rpy_deg_o=None,
     tolerance_px: float | None = None,
-) -> dict[str, "matplotlib.figure.Figure"]:
+) -> dict:
     """The run's figures, file name -> open Figure (the caller saves and closes them).
 
     Every time plot has one x axis, the iteration; where the clock is not 1 s per iteration
@@ -62,13 +62,15 @@ def make_figures(traj: Trajectory, out_dir: str | Path, **kwargs) -> list[Path]:
 
 
 def make_band_figure(bands: dict, paper_points: dict | None, out_path: str | Path, *,
-                     title: str, levels: dict | None = None) -> Path:
+                     title: str, levels: dict | None = None,
+                     seconds_per_iteration: float = 1.0) -> Path:
     """Error norm vs iteration over seeds: a median line and an interquartile band per
     controller, with the paper's Table 3 values as markers in the controller's colour.
 
     bands: name -> (iterations (L,), q25 (L,), median (L,), q75 (L,)) [px], NaN where unknown;
     paper_points: name -> (iterations (K,), values (K,)) [px] or None; levels: label -> value
-    [px] drawn as horizontal reference lines (e.g. the stop tolerance).
+    [px] drawn as horizontal reference lines (e.g. the stop tolerance); seconds_per_iteration:
+    the tasks' clock (scene.control_dt [s]), for the time axis (`iteration_axis`).
     """
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -86,14 +88,16 @@ def make_band_figure(bands: dict, paper_points: dict | None, out_path: str | Pat
         ax.plot(it, vals, "o", mfc="white", mec=c, mew=1.8, ms=7, zorder=5, label=f"{name} (paper)")
     for label, value in (levels or {}).items():
         ax.axhline(value, color="0.4", ls=":", lw=1)
-        ax.annotate(label, (1.0, value), xycoords=("axes fraction", "data"), ha="right",
+        # at the left: the curves start far above the levels, and the paper's last markers
+        # sit at the right end
+        ax.annotate(label, (0.01, value), xycoords=("axes fraction", "data"), ha="left",
                     va="bottom", fontsize=8, color="0.3")
     if positive:
         ax.set_yscale("log")  # 400 px down to ~28 px: the approach and the noise floor both show
         ax.yaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
         ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_yticks([30, 60, 100, 200, 400])
-    ax.set_xlabel("iteration")
+    iteration_axis(ax, seconds_per_iteration)
     ax.set_ylabel("feature error norm [px]")
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")

@@ -1,0 +1,116 @@
+"""Bar figures show zero as zero and a thin median as thin: the controller bench's figure and
+a sweep's summary.png, drawn from hand-made records (no episode runs), and the --replot paths
+that redraw the committed figures from their records."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib
+import numpy as np
+import pytest
+from matplotlib.patches import Rectangle
+
+from vsrl.experiments import controller_bench as bench
+from vsrl.experiments import figure as bars
+
+
+def _record(ctrl: str, start_set: str, seed: int, dist: str, converged: bool, iterations: int = 500):
+    return {"id": f"{ctrl}-{start_set}-{seed}-{dist}", "status": "converged" if converged else "max_iterations",
+            "converged": converged, "iterations": iterations,
+            "labels": {"controller": ctrl, "start_set": start_set, "start": seed, "disturbance": dist}}
+
+
+def _bench_records():
+    """"never": no success anywhere; "once": 1 success of 20 near starts (at 3000 iterations);
+    "always": every start converges."""
+    out = []
+    for dist in bench.DISTURBANCES:
+        for ctrl in ("never", "once", "always"):
+            out.append(_record(ctrl, "table1", 0, dist, ctrl == "always", 700))
+            for seed in range(1, 21):
+                ok = ctrl == "always" or (ctrl == "once" and seed == 1)
+                out.append(_record(ctrl, "table1_near", seed, dist, ok, 3000 if ctrl == "once" else 700))
+    return out
+
+
+@pytest.fixture
+def bench_figure():
+    records = _bench_records()
+    fig = bench.figure_of(records, bench.set_order(records))
+    yield fig
+    matplotlib.pyplot.close(fig)
+
+
+def _no_success_markers(ax) -> list[tuple[float, float]]:
+    return [tuple(xy) for line in ax.get_lines() if line.get_marker() == bars.NO_SUCCESS
+            for xy in line.get_xydata()]
+
+
+def test_bench_figure_labels_its_axes_and_names_the_task(bench_figure):
+    assert matplotlib.get_backend().lower() == "agg"
+    assert bench.BASE_TASK.stem in bench_figure._suptitle.get_text()
+    for ax in bench_figure.axes:
+        assert ax.get_ylabel().strip() and ax.get_xlabel().strip() and ax.get_title().strip()
+    top, bottom = bench_figure.axes[0], bench_figure.axes[len(bench.DISTURBANCES)]
+    assert "[%]" in top.get_ylabel() and "iterations" in bottom.get_ylabel()
+
+
+def test_a_controller_without_success_gets_a_visible_zero(bench_figure):
+    ctrls = ["never", "once", "always"]
+    for ax in bench_figure.axes:
+        marks = _no_success_markers(ax)
+        assert marks and all(y == 0 for _, y in marks)
+        # every start set of "never" (x index 0) is marked, and nothing of "always" (index 2)
+        assert sum(round(x) == ctrls.index("never") for x, _ in marks) == 2
+        assert not any(abs(x - ctrls.index("always")) < 0.45 for x, _ in marks)
+
+
+def test_one_success_in_twenty_is_hatched_and_counted(bench_figure):
+    bottom = bench_figure.axes[len(bench.DISTURBANCES)]
+    hatched = [p for p in bottom.patches if isinstance(p, Rectangle) and p.get_hatch()]
+    assert len(hatched) == 1 and hatched[0].get_height() == 3000
+    assert "1/20" in [t.get_text() for t in bottom.texts]
+    # the single table1 run of "always" is its whole set: a full bar, not hatched
+    solid = [p for p in bottom.patches if isinstance(p, Rectangle) and not p.get_hatch()
+             and p.get_height() == 700]
+    assert len(solid) == 2
+    assert bottom.get_ylim()[1] > 3000  # the count above the tallest bar stays inside
+
+
+def test_the_bench_replot_redraws_from_results_without_running(tmp_path, monkeypatch):
+    (tmp_path / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in _bench_records()))
+    monkeypatch.setattr(bench, "make_points", lambda *a, **k: pytest.fail("--replot ran episodes"))
+    assert bench.main(["--out", str(tmp_path), "--replot"]) == 0
+    assert (tmp_path / "controllers.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (tmp_path / "controllers.md").exists()
+    assert bench.main(["--out", str(tmp_path / "empty"), "--replot"]) == 2
+
+
+def test_the_sweep_summary_marks_zero_success(tmp_path, monkeypatch):
+    records = [{"id": f"{c}{s}", "status": "converged" if c == "a" else "target_lost",
+                "converged": c == "a", "iterations": 300,
+                "labels": {"controller": c, "noise": "s0", "run.seed": str(s)}}
+               for c in ("a", "b") for s in range(3)]
+    seen = {}
+    monkeypatch.setattr(bars.plt, "close", lambda fig: seen.setdefault("fig", fig))
+    bars.summary_figure(records, ["controller", "noise", "run.seed"], tmp_path / "s.png")
+    fig = seen["fig"]
+    try:
+        top, bottom = fig.axes
+        assert top.get_ylabel() == "success [%]" and bottom.get_ylabel()
+        assert np.allclose([x for x, _ in _no_success_markers(top)], [0.2])  # b, the second bar
+        assert len(_no_success_markers(bottom)) == 1
+    finally:
+        matplotlib.pyplot.close(fig)
+
+
+def test_the_table3_replot_redraws_from_results_json(tmp_path):
+    from vsrl.experiments import table3_report as t3
+
+    summary = json.loads((t3.REPO_ROOT / "docs" / "table3" / "results.json").read_text())
+    (tmp_path / "results.json").write_text(json.dumps(summary))
+    png = t3.replot(tmp_path, tmp_path / "t.png")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(t3.ReportError, match="results.json"):
+        t3.replot(tmp_path / "missing")
