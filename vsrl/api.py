@@ -73,14 +73,16 @@ def load_task(path: str | Path, overrides: Mapping[str, Any] | None = None) -> "
     source = str(path)
     path = Path(path)
     if not path.is_file():
-        raise ConfigError("task config not found", source)
+        from vsrl.servo.task_files import did_you_mean
+
+        raise ConfigError("task config not found" + did_you_mean(path), source)
     items = []
     for key, value in (overrides or {}).items():
         if not isinstance(key, str) or not key.strip(".").strip():
             raise ConfigError("override keys are dotted strings such as 'ibvs.lam'", source, str(key), value)
         items.append(f"{key}={_toml_literal(key, value, source)}")
     try:
-        cfg = load_text(path.read_text(), source, items)
+        cfg = load_text(path.read_text(), source, items, origin="from overrides")
     except ConfigError as err:
         if err.source != "--set":
             raise

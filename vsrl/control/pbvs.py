@@ -131,6 +131,9 @@ class PBVS:
         points_o: shape (N, 3), the target's points in the object frame o [m].
         object_scale: the controller's object model is ``object_scale * points_o`` (the
             modelling error ``depth.factor``), > 0.
+        pnp_method: an OpenCV ``SOLVEPNP_*`` flag for the pose (``pose_from_points``), None for
+            its own choice (IPPE on the coplanar points); a square tag's corners take
+            ``SOLVEPNP_IPPE_SQUARE``.
     Raises:
         ValueError: bad shapes, or no pose from ``uv_desired``.
     """
@@ -138,8 +141,9 @@ class PBVS:
     learner = None  # PBVS does not learn
 
     def __init__(self, config: IBVSConfig, intrinsics: Intrinsics, uv_desired: np.ndarray,
-                 points_o: np.ndarray, object_scale: float = 1.0):
+                 points_o: np.ndarray, object_scale: float = 1.0, pnp_method: int | None = None):
         self.config = config
+        self.pnp_method = pnp_method
         self.intrinsics = intrinsics
         self.uv_desired = np.array(uv_desired, dtype=float)
         n = self.uv_desired.shape[0]
@@ -173,7 +177,7 @@ class PBVS:
         OpenCV 5.1 on the exact goal image after 1483 iterations at lam = 0.008), which would
         stop the servo just short of the goal: SQPnP + LM then takes over.
         """
-        cMo = pose_from_points(uv, mask, self.intrinsics, self.model_o)
+        cMo = pose_from_points(uv, mask, self.intrinsics, self.model_o, method=self.pnp_method)
         if cMo is not None:
             return cMo
         return pose_from_points(uv, mask, self.intrinsics, self.model_o, method=cv2.SOLVEPNP_SQPNP)

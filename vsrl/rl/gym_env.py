@@ -70,7 +70,9 @@ def load_task(task: str | Path, overrides=()) -> tuple[TaskConfig, str]:
     ConfigError naming the file for a missing or invalid one."""
     path = resolve_task(task)
     if not path.is_file():
-        raise ConfigError("task config not found", str(task))
+        from vsrl.servo.task_files import did_you_mean
+
+        raise ConfigError("task config not found" + did_you_mean(task), str(task))
     return load_text(path.read_text(), str(path), list(overrides)), str(path)
 
 
@@ -118,6 +120,9 @@ class ServoGymEnv(gym.Env):
         if self.max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
         self.servo = ServoEnv(cfg, source)
+        if reward == "eq18" or goal == "area1":
+            # They use area 1: checked here too when the task's own controller has no areas.
+            self.servo.check_areas()
         # One past our budget: the observation that truncates is still measured.
         self.servo.max_iterations = self.max_steps + 1
         if observation == "image" or render_mode == "rgb_array":

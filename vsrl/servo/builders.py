@@ -28,7 +28,17 @@ def pbvs(cfg, context):
     """Registry builder (``vsrl.servo.registry``): PBVS with the [ibvs] gain and saturation, the
     controller's intrinsics, and the object model scaled by ``depth.factor``."""
     return Built(PBVS(cfg.ibvs, context.intrinsics, context.uv_desired, context.points_o,
-                      object_scale=cfg.depth.factor))
+                      object_scale=cfg.depth.factor, pnp_method=_pnp_method(cfg)))
+
+
+def _pnp_method(cfg):
+    """The PnP flag of the scene's target: IPPE_SQUARE on a tag's corners (vsrl.vision.tag),
+    None (pose_from_points' own choice) otherwise."""
+    if cfg.scene.tag is None:
+        return None
+    from vsrl.vision.tag import PNP_METHOD
+
+    return PNP_METHOD
 
 
 def hybrid(cfg, context):

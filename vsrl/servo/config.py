@@ -36,6 +36,8 @@ parses text and dicts.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import functools
 import json
 import math
 import re
@@ -234,24 +236,38 @@ class TaskConfig(Section):
     run: RunSection = RunSection()
 
     def cross_check(self) -> None:
-        """Checks across sections (after each setting passed its own); ValueError naming keys."""
-        cols, rows = self.scene.width // self.rl.cell_px, self.scene.height // self.rl.cell_px
+        """Checks across sections (after each setting passed its own): ConfigError on the
+        key the message is about, with ``related`` the other keys whose values take part
+        (:func:`validate` names the one the user set). The RL areas are checked only for a
+        controller that uses them (``registry.ControllerKind.two_step``: the hybrid); the grid
+        of every run, as the Eq 18 reward in trajectory.csv is computed on it."""
+        scene, rl, ctl, lost = self.scene, self.rl, self.controller, self.controller.lost_target_iterations
+        cols, rows = scene.width // rl.cell_px, scene.height // rl.cell_px
+        image = f"the {scene.width} x {scene.height} px image (scene.width x scene.height)"
         if cols < 2 or rows < 2:
-            raise ValueError(f"rl.cell_px = {self.rl.cell_px} leaves a grid of {cols} x {rows} "
-                             f"cells on a {self.scene.width} x {self.scene.height} image")
-        for key in ("area1_cells", "area2_cells"):
-            w, h = getattr(self.rl, key)
-            if w > cols or h > rows:
-                raise ValueError(f"rl.{key} = {[w, h]} is larger than the {cols} x {rows} grid")
-        if self.features.latency_iterations >= self.controller.lost_target_iterations:
-            raise ValueError(f"features.latency_iterations = {self.features.latency_iterations} is not "
-                             f"below controller.lost_target_iterations = "
-                             f"{self.controller.lost_target_iterations}: the controller would act "
-                             "on measurements older than the budget after which a target counts as lost")
-        if self.controller.stale_iterations > self.controller.lost_target_iterations:
-            raise ValueError("controller.stale_iterations must not exceed controller.lost_target_iterations")
-        if self.rl.tracked_index > 3:
-            raise ValueError("rl.tracked_index must index one of the target's 4 points (0-3)")
+            raise ConfigError(f"leaves a grid of {cols} x {rows} cells on {image}; the RL grid "
+                              "(Eq 18's reward, logged by every run) needs at least 2 x 2",
+                              key="rl.cell_px", value=rl.cell_px, related=("scene.width", "scene.height"))
+        if controllers.get(ctl.kind).two_step:
+            for key in ("area1_cells", "area2_cells"):
+                w, h = getattr(rl, key)
+                if w > cols or h > rows:
+                    raise ConfigError(f"is larger than the {cols} x {rows} grid of rl.cell_px = "
+                                      f"{rl.cell_px} px cells on {image}", key=f"rl.{key}",
+                                      value=[w, h], related=("scene.width", "scene.height", "rl.cell_px"))
+        if self.features.latency_iterations >= lost:
+            raise ConfigError(f"is not below controller.lost_target_iterations = {lost}: the "
+                              "controller would act on measurements older than the budget after "
+                              "which a target counts as lost", key="features.latency_iterations",
+                              value=self.features.latency_iterations,
+                              related=("controller.lost_target_iterations",))
+        if ctl.stale_iterations > lost:
+            raise ConfigError(f"must not exceed controller.lost_target_iterations = {lost}",
+                              key="controller.stale_iterations", value=ctl.stale_iterations,
+                              related=("controller.lost_target_iterations",))
+        if rl.tracked_index > 3:
+            raise ConfigError("must index one of the target's 4 points (0-3)", key="rl.tracked_index",
+                              value=rl.tracked_index)
 
 
 # -- the task file's keys of the dataclasses ---------------------------------------------------
@@ -320,7 +336,7 @@ def _from_toml(cls, table: Any, path: tuple, source: str) -> Any:
     out: dict = {}
     for key, value in table.items():
         if key not in keys:
-            raise ConfigError("unknown key", source, ".".join((*path, key)), value)
+            raise _unknown(path, key, value, keys, source)
         name, f = keys[key]
         owner, into = cls, out
         if f is None and name != key:  # a FLAT part's key
@@ -330,6 +346,61 @@ def _from_toml(cls, table: Any, path: tuple, source: str) -> Any:
             value = _scale(value, math.radians)
         into[name] = _from_toml(_field_types(owner)[name], value, path + (key,), source)
     return out
+
+
+def _unknown(path: tuple, key: str, value: Any, known, source: str) -> ConfigError:
+    """The error of a key (a section, at the top) that the schema does not have, with the
+    closest known name."""
+    what = "unknown section" if not path else "unknown table" if isinstance(value, dict) else "unknown key"
+    return ConfigError(what + _did_you_mean(path, key, known), source, ".".join((*path, key)),
+                       MISSING if isinstance(value, dict) else value)
+
+
+def _did_you_mean(path: tuple, key: str, known) -> str:
+    """"; did you mean scene.width?" for a mistyped ``key`` under ``path``: the closest of the
+    ``known`` keys there, else the same key in another section (scene.tolerance_px ->
+    controller.tolerance_px); "" if nothing is close (the known sections, at the top)."""
+    close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
+    if close:
+        return f"; did you mean {'.'.join((*path, close[0]))}?"
+    elsewhere = [k for k in _all_keys() if k.rsplit(".", 1)[-1] == key]
+    if elsewhere:
+        return f"; did you mean {' or '.join(elsewhere[:3])}?"
+    return f"; the sections are {', '.join(known)}" if not path else ""
+
+
+def _key_type(cls, key: str) -> Any:
+    """The type behind task-file key ``key`` of a Section or a dataclass (a FLAT part's key
+    resolved to its dataclass's field)."""
+    name, f = _keys(cls)[key]
+    types_ = _field_types(cls)
+    if f is None and name != key:  # a FLAT part's key
+        part = types_[name]
+        return _field_types(part)[_keys(part)[key][0]]
+    return types_[name]
+
+
+def _keys_at(path) -> list[str]:
+    """The task-file keys of the table at ``path`` (a list of keys), [] if it is no table."""
+    cls: Any = TaskConfig
+    for key in path:
+        if not _is_settings(cls) or key not in _keys(cls):
+            return []
+        cls = _key_type(cls, key)
+    return list(_keys(cls)) if _is_settings(cls) else []
+
+
+@functools.cache
+def _all_keys(cls: Any = None, prefix: tuple = ()) -> tuple[str, ...]:
+    """Every dotted key of the schema (tables included), for did-you-mean across sections."""
+    cls = TaskConfig if cls is None else cls
+    out: list[str] = []
+    for key in _keys(cls):
+        tp, dotted = _key_type(cls, key), ".".join((*prefix, key))
+        out.append(dotted)
+        if _is_settings(tp):
+            out += _all_keys(tp, (*prefix, key))
+    return tuple(out)
 
 
 def _key_of(cls, name: str) -> str:
@@ -417,6 +488,9 @@ def _error(err: dict, raw: dict, source: str) -> ConfigError:
     path = _toml_path(loc)
     key = ".".join(map(str, path))
     kind = err["type"]
+    if kind in ("extra_forbidden", "unexpected_keyword_argument") and path:
+        return _unknown(tuple(map(str, path[:-1])), str(path[-1]), err.get("input"),
+                        _keys_at(path[:-1]), source)
     if kind in ("extra_forbidden", "unexpected_keyword_argument"):
         return ConfigError("unknown key", source, key, err.get("input"))
     if kind == "missing" and path and isinstance(path[-1], int):
@@ -427,15 +501,30 @@ def _error(err: dict, raw: dict, source: str) -> ConfigError:
     if kind in ("missing", "missing_argument"):
         return ConfigError("missing key", source, key, MISSING)
     msg = err["msg"].removeprefix("Value error, ")
+    if kind == "literal_error" and isinstance(err.get("input"), str):
+        allowed = re.findall(r"'([^']*)'", str((err.get("ctx") or {}).get("expected", "")))
+        close = difflib.get_close_matches(err["input"], allowed, n=1, cutoff=0.5)
+        msg += f"; did you mean {close[0]!r}?" if close else ""
     if not key:  # cross-field checks carry their key in the message
         return ConfigError(msg, source)
     value = _lookup(raw, path)
     return ConfigError(msg, source, key, err.get("input") if value is None else value)
 
 
-def validate(raw: dict, source: str = "<config>") -> TaskConfig:
+def validate(raw: dict, source: str = "<config>", overridden: dict[str, str] | None = None) -> TaskConfig:
     """Validate a raw dict (parsed TOML) into a TaskConfig; raise ConfigError on the first
-    problem, naming its key path and value."""
+    problem, naming its key path and value.
+
+    ``overridden``: dotted key -> where its value came from (e.g. "from --set"), for the keys
+    set on top of the file (:func:`load_text`); an error on such a key, or on a check across
+    keys that one of them takes part in, names that key and its origin (:func:`blame`)."""
+    try:
+        return _validate(raw, source)
+    except ConfigError as err:
+        raise blame(err, overridden or {}, raw) from None
+
+
+def _validate(raw: dict, source: str) -> TaskConfig:
     merged = _merge(DEFAULTS, raw)  # a partial section keeps the defaults of the rest
     data = _from_toml(TaskConfig, merged, (), source)
     if isinstance(data.get("ibvs"), dict) and isinstance(data.get("scene"), dict):
@@ -446,7 +535,9 @@ def validate(raw: dict, source: str = "<config>") -> TaskConfig:
     except ValidationError as exc:
         raise _error(exc.errors()[0], merged, source) from None
     if cfg.controller.kind not in controllers.KINDS:
-        raise ConfigError(f"unknown controller kind; known: {', '.join(controllers.names())}",
+        close = difflib.get_close_matches(cfg.controller.kind, controllers.names(), n=1, cutoff=0.5)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ConfigError(f"unknown controller kind; {hint}known: {', '.join(controllers.names())}",
                           source, "controller.kind", cfg.controller.kind)
     if not cfg.camera.calibration_file:
         try:
@@ -456,9 +547,53 @@ def validate(raw: dict, source: str = "<config>") -> TaskConfig:
             raise ConfigError(err.requirement, source, key, _lookup(merged, key.split("."))) from None
     try:
         cfg.cross_check()
-    except ValueError as err:
-        raise ConfigError(str(err), source) from None
+    except ConfigError as err:
+        raise ConfigError(err.message, source, err.key, err.value, related=err.related) from None
     return cfg
+
+
+def _touches(key: str, path: str) -> bool:
+    """Setting ``path`` sets ``key``, or part of it (a table and the keys in it)."""
+    return key == path or key.startswith(path + ".") or path.startswith(key + ".")
+
+
+def blame(err: ConfigError, overridden: dict[str, str], raw: dict | None = None,
+          config: TaskConfig | None = None) -> ConfigError:
+    """``err`` pointed at the key the user changed: of its key and its ``related`` keys (a
+    check across keys), the first one set by an override (``overridden``: dotted key ->
+    origin, e.g. "from --set"), else the first one the file sets (``raw``: the parsed file
+    with the overrides), else its own; an error on a whole table (``desired``) names the key
+    of it that was overridden. Pointed at another key, the message says what that value made
+    of the checked one: "scene.width = 100 (from --set): then rl.area1_cells = [9, 7] is
+    larger than ...". Values come from ``config`` if given, else from ``raw`` and the
+    defaults. Used by :func:`validate`, and by the commands for errors found while building
+    a task (with ``config``)."""
+    keys = [k for k in (err.key, *err.related) if k]
+    if not keys:
+        return err
+    by_override = [k for k in keys if any(_touches(k, p) for p in overridden)]
+    in_file = [k for k in keys if raw is not None and _lookup(raw, k.split(".")) is not None]
+    key = (by_override or in_file or keys)[0]
+    if not by_override:
+        return err if key == err.key else _repointed(err, key, "", raw, config)
+    path = next(p for p in overridden if _touches(key, p))
+    if key == err.key and not path.startswith(key + "."):
+        return ConfigError(err.message, err.source, err.key, err.value, overridden[path], err.related)
+    if key == err.key:  # a table's check: name the overridden key in it
+        return ConfigError(err.message, err.source, path, _value(path, raw, config),
+                           overridden[path], err.related)
+    return _repointed(err, key, overridden[path], raw, config)
+
+
+def _value(key: str, raw: dict | None, config: TaskConfig | None) -> Any:
+    table = _to_toml(TaskConfig, config) if config is not None else _merge(DEFAULTS, raw or {})
+    return _lookup(table, key.split("."))
+
+
+def _repointed(err: ConfigError, key: str, origin: str, raw, config) -> ConfigError:
+    return ConfigError(f"then {err.key} = {err.value!r} {err.message}", err.source, key,
+                       _value(key, raw, config), origin,
+                       (err.key, *(k for k in err.related if k != key)))
 
 
 def parse_toml(text: str, source: str = "<config>") -> dict:
@@ -543,9 +678,20 @@ def to_toml(config: TaskConfig) -> str:
     return tomli_w.dumps(table)
 
 
-def load_text(text: str, source: str = "<config>", overrides: list[str] | None = None) -> TaskConfig:
+def override_origins(overrides: list[str], origin: str = "from --set",
+                     origins: dict[str, str] | None = None) -> dict[str, str]:
+    """Dotted key -> origin of each ``section.key=value`` override (``origins`` names some,
+    e.g. {"run.seed": "from --seed"}; the rest get ``origin``)."""
+    keys = (".".join(parse_override(item)[0]) for item in overrides)
+    return {key: (origins or {}).get(key, origin) for key in keys}
+
+
+def load_text(text: str, source: str = "<config>", overrides: list[str] | None = None,
+              origin: str = "from --set", origins: dict[str, str] | None = None) -> TaskConfig:
+    """The validated config of a task file's text with ``section.key=value`` overrides; an
+    error caused by an override names it with its origin (``origin``, or ``origins[key]``)."""
     raw = parse_toml(text, source)
     if overrides:
         raw = apply_overrides(raw, overrides)
-    return validate(raw, source)
+    return validate(raw, source, override_origins(overrides or [], origin, origins))
 

@@ -226,9 +226,10 @@ class ServoEnv:
             lens_ctrl=self.lens if cfg.camera.controller_distortion == "known" else None)
         if cfg.scene.tag is not None:
             # The "apriltag" target: its rendered features are the tag's corners (docs/tag.md).
-            from vsrl.vision.tag import TagDetector
+            from vsrl.vision.tag import PNP_METHOD, TagDetector
 
             self.features.tag = TagDetector(*cfg.scene.tag)
+            self.features.depth.pnp_method = PNP_METHOD  # PnP depths from the square (IPPE)
         self._measure_goal()
         # Exact features need no pixels: render only if something will show the images.
         self.task.render_images = f.source == "pixels" or cfg.run.rerun != "off"

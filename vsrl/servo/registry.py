@@ -69,12 +69,17 @@ class ControllerKind:
             and returns :class:`Built`.
         label: the controller's name in summaries and sweep records, from the config.
         description: one line for error messages and docs.
+        two_step: the controller switches between an NN-RL step and IBVS on the RL areas
+            (the hybrid, Fig 3): only then are ``rl.area1_cells`` / ``rl.area2_cells``
+            checked against the grid, and the run's summary table shows the RL-active
+            fraction and where step 1 ended.
     """
 
     kind: str
     builder: str
     label: Callable[[Any], str]
     description: str
+    two_step: bool = False
 
     def build(self, cfg, context: ControllerContext) -> Built:
         module, name = self.builder.split(":")
@@ -93,7 +98,7 @@ KINDS: dict[str, ControllerKind] = {
     for entry in (
         ControllerKind("hybrid", "vsrl.servo.builders:hybrid",
                        lambda cfg: f"hybrid_{cfg.rl.algorithm}",
-                       "the paper's two-step NN-RL / IBVS controller (Fig 3)"),
+                       "the paper's two-step NN-RL / IBVS controller (Fig 3)", two_step=True),
         ControllerKind("ibvs", "vsrl.servo.builders:ibvs", lambda cfg: "ibvs",
                        "classic image-based visual servoing (Eq 5)"),
         ControllerKind("policy", "vsrl.rl.policy_controller:from_task", lambda cfg: "policy",

@@ -109,20 +109,26 @@ def write_summary_json(summary: dict, path: str | Path) -> Path:
     return path
 
 
-def format_summary_table(summary: dict) -> str:
-    """A short aligned text table for the terminal at the end of a run."""
+def format_summary_table(summary: dict, two_step: bool = True) -> str:
+    """A short aligned text table for the terminal at the end of a run.
+
+    ``two_step``: the controller switches between an RL step and IBVS (the hybrid), so the
+    RL-active fraction and where step 1 ended mean something; other controllers show
+    neither (a policy run shows its policy file instead, when the summary names one)."""
+    policy = summary.get("policy")
     rows = [
         ("task", summary.get("task")),
         ("controller", summary.get("controller")),
+        *([("policy", f"{policy} ({summary.get('policy_algorithm')})")] if policy else []),
         ("seed", summary.get("seed")),
-        ("status", f"{summary.get('status')} (converged: {summary.get('converged')})"),
+        ("status", summary.get("status")),  # "converged" or why the run ended
         ("iterations", summary.get("iterations")),
         ("final error norm", _fmt(summary.get("final_error_norm_px"), "px")),
         ("final position error", _fmt(summary.get("final_position_error_m"), "m", ".4f")),
         ("final orientation error", _fmt(summary.get("final_orientation_error_deg"), "deg", ".3f")),
         ("camera path length", _fmt(summary.get("camera_path_length_m"), "m", ".4f")),
-        ("RL active fraction", _fmt(summary.get("rl_active_fraction"), "", ".3f")),
-        ("step 1 ended at iteration", summary.get("step1_end_iteration")),
+        *([("RL active fraction", _fmt(summary.get("rl_active_fraction"), "", ".3f")),
+           ("step 1 ended at iteration", summary.get("step1_end_iteration"))] if two_step else []),
         ("iterations with lost features", summary.get("iterations_with_lost_features")),
         ("min visible features", summary.get("min_visible_features")),
         ("wall time", _fmt(summary.get("wall_time_s"), "s", ".2f")),

@@ -57,6 +57,57 @@ class _PnPCache:
 
 _cache = _PnPCache()
 
+#: Relative tolerance of :func:`square_frame`'s test that four points make a square.
+_SQUARE_TOL = 1e-6
+
+
+def square_frame(object_points: np.ndarray) -> np.ndarray | None:
+    """``oMt`` (4, 4): the frame t of a square target in the object frame o, for the corners
+    (4, 3) [m] in ``SOLVEPNP_IPPE_SQUARE``'s order, or None if they make no such square.
+
+    OpenCV's IPPE_SQUARE wants the corners at ``(-l/2, l/2, 0)``, ``(l/2, l/2, 0)``,
+    ``(l/2, -l/2, 0)``, ``(-l/2, -l/2, 0)`` of a frame t centred on the square: t's x axis runs
+    from corner 0 to corner 1, its y axis from corner 3 to corner 0, z = x cross y.
+    """
+    P = np.asarray(object_points, dtype=float)
+    if P.shape != (4, 3):
+        return None
+    x, y = P[1] - P[0], P[0] - P[3]
+    side = float(np.linalg.norm(x))
+    if not side > 0:
+        return None
+    tol = _SQUARE_TOL * side
+    if (abs(np.linalg.norm(y) - side) > tol or abs(x @ y) > tol * side
+            or np.linalg.norm(P[2] - (P[1] - y)) > tol):
+        return None
+    R = np.column_stack([x / side, y / side, np.cross(x, y) / side ** 2])
+    oMt = np.eye(4)
+    oMt[:3, :3], oMt[:3, 3] = R, P.mean(axis=0)
+    return oMt
+
+
+def _pose_of_square(img: np.ndarray, P: np.ndarray, K: np.ndarray) -> np.ndarray | None:
+    """cMo (4, 4) from the 4 corners' pixels (4, 2) by IPPE_SQUARE + LM, or None."""
+    oMt = square_frame(P)
+    if oMt is None:
+        return None
+    R, c = oMt[:3, :3], oMt[:3, 3]
+    obj = (P - c) @ R  # the corners in t: (+-l/2, +-l/2, 0)
+    obj[:, 2] = 0.0
+    try:
+        ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        if not ok:
+            return None
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, None, rvec, tvec)
+    except cv2.error:
+        return None
+    cMt = np.eye(4)
+    cMt[:3, :3] = cv2.Rodrigues(rvec)[0]
+    cMt[:3, 3] = tvec.ravel()
+    tMo = np.eye(4)
+    tMo[:3, :3], tMo[:3, 3] = R.T, -R.T @ c
+    return cMt @ tMo
+
 
 def pose_from_points(
     uv: np.ndarray,
@@ -73,6 +124,8 @@ def pose_from_points(
         intrinsics: the controller's camera model (its calibration error propagates).
         object_points: shape (N, 3), the points in the target frame [m].
         method: an OpenCV ``SOLVEPNP_*`` flag instead of the choice below.
+            ``SOLVEPNP_IPPE_SQUARE`` (a square tag, ``vsrl.vision.tag``) needs the 4 corners
+            of a square in its order (:func:`square_frame`), all visible.
     Returns:
         4x4 ``cMo``, or None with fewer than 4 usable points or when the solver fails.
 
@@ -92,6 +145,9 @@ def pose_from_points(
         return None
     obj, img = P[use], uv[use]
     K = _cache.K(intrinsics)
+    if method == cv2.SOLVEPNP_IPPE_SQUARE:
+        cMo = _pose_of_square(img, obj, K) if n == 4 and use.all() else None
+        return cMo if cMo is not None and np.all(np.isfinite(cMo)) else None
     if method is not None:
         flag = method
     else:
@@ -148,6 +204,9 @@ class DepthEstimator:
                  constant: float = DepthSettings.constant_m) -> None:
         DepthSettings(mode=mode, constant_m=constant, factor=factor)  # the range checks
         self.mode = mode
+        #: The ``SOLVEPNP_*`` flag of mode "pnp" (:func:`pose_from_points`), None for its own
+        #: choice; a tag target sets ``SOLVEPNP_IPPE_SQUARE``.
+        self.pnp_method: int | None = None
         self.factor = float(factor)
         self.constant = float(constant)
         self._last: np.ndarray | None = None  # last PnP depths, before the factor
@@ -186,7 +245,7 @@ class DepthEstimator:
         elif self.mode == "constant":
             Z = np.full(n, self.constant)
         else:
-            cMo = pose_from_points(uv, visible, intrinsics, object_points)
+            cMo = pose_from_points(uv, visible, intrinsics, object_points, method=self.pnp_method)
             if cMo is not None:
                 P = np.asarray(object_points, dtype=float)
                 self._last = P @ cMo[2, :3] + cMo[2, 3]

@@ -153,7 +153,7 @@ class FeaturePipeline:
         camera's own (distorted) image)."""
         Z_true = None
         if self.source == "pixels" and self.tag is not None:
-            uv, visible = self.tag.measure(image, len(self.points_o))
+            uv, visible = self.tag.measure(image, self.tracker, self.threshold, len(self.points_o))
         elif self.source == "pixels":
             centroids, areas = self.detect(image, threshold=self.threshold, min_area=self.min_area,
                                            max_area=self.max_area)

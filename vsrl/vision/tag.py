@@ -49,6 +49,9 @@ SHEET_SIZE_M = 0.25
 #: Point index of each detected corner (OpenCV's corner order -> point_0..point_3): the
 #: texture is laid so that the marker's top-left corner is point_0, and so on clockwise.
 CORNER_TO_POINT = (0, 1, 2, 3)
+#: The PnP of a tag's corners (PBVS, depth mode "pnp"): OpenCV's IPPE for a square, with the
+#: corners in its order, which is the tag's (``vsrl.vision.depth.square_frame``).
+PNP_METHOD = cv2.SOLVEPNP_IPPE_SQUARE
 #: Name of the texture in the scene file that the tag is printed into at compile time.
 TEXTURE_NAME = "tag_print"
 #: Texels across the black square: at least ~29 px per cell of the render at the desired
@@ -125,6 +128,127 @@ def print_into(spec, family: str = DEFAULT_FAMILY, tag_id: int = 0) -> bool:
     return True
 
 
+def _bilinear(grey: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Grey levels (float) of ``grey`` at sub-pixel points ``pts`` (..., 2) [px, (u, v)]."""
+    shape = pts.shape[:-1]
+    flat = pts.reshape(-1, 2).astype(np.float32)
+    out = cv2.remap(grey, flat[:, 0].reshape(-1, 1), flat[:, 1].reshape(-1, 1), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.astype(float).reshape(shape)
+
+
+def _fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Total least squares line (a point on it, unit normal) through points (K, 2), K >= 3."""
+    if len(points) < 3:
+        return None
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c)
+    return c, vt[1]
+
+
+def refine_by_edges(grey: np.ndarray, corners: np.ndarray, cells: int, *,
+                    near_fraction: float = 0.25, max_shift_px: float = 1.5) -> np.ndarray:
+    """Corners (4, 2) [px] of the tag's outer square as the intersections of its sides, each
+    side a line fitted to sub-pixel edge points near the corner.
+
+    cornerSubPix (the detector's refinement) weighs the corner's tip, whose blur rounds the
+    corner; on the render that leaves the corners 0.1-0.2 px inside the square at the Table 1
+    start (docs/tag.md). Here each side is sampled every pixel along its length: the edge is
+    where the grey profile across it (bilinear samples every 0.25 px, half a cell wide at
+    most) crosses midway between the black border and the white quiet zone. Only the edge
+    points within ``near_fraction`` of the side length of a corner (and more than 2 px from
+    it) fit that corner's two lines, so a lens's curvature bends them little. A corner keeps
+    its input position when a side yields too few points or the intersection moves it by more
+    than ``max_shift_px``.
+
+    Args:
+        grey: (H, W) uint8 image; corners: (4, 2) [px] in a cyclic order (either direction);
+        cells: modules across the outer square (the marker's code and its black border).
+    """
+    c = np.asarray(corners, dtype=float)
+    centre = c.mean(axis=0)
+    out = c.copy()
+    near: list[list[np.ndarray]] = [[] for _ in range(4)]  # edge points per corner, per side
+    lines: dict[tuple[int, int], tuple] = {}
+    for k in range(4):
+        a, b = c[k], c[(k + 1) % 4]
+        length = float(np.linalg.norm(b - a))
+        if length < 8.0:
+            return c
+        d = (b - a) / length
+        n = np.array([-d[1], d[0]])
+        if n @ ((a + b) / 2 - centre) < 0:
+            n = -n  # outward, toward the white quiet zone
+        half = float(np.clip(0.5 * length / cells, 1.5, 4.0))
+        t = np.arange(-half, half + 1e-9, 0.25)
+        s = np.arange(2.0, length - 2.0 + 1e-9, 1.0)
+        base = a + s[:, None] * d
+        prof = _bilinear(grey, base[:, None, :] + t[None, :, None] * n)  # (S, T)
+        q = max(1, len(t) // 4)
+        lo, hi = prof[:, :q].mean(axis=1), prof[:, -q:].mean(axis=1)
+        level = 0.5 * (lo + hi)
+        above = prof >= level[:, None]
+        ok = (hi - lo) > 20.0
+        # The first sample past the level from the inside out, and the crossing before it.
+        j = np.argmax(above, axis=1)
+        ok &= (j > 0) & above[np.arange(len(s)), j]
+        j = np.maximum(j, 1)
+        p0, p1 = prof[np.arange(len(s)), j - 1], prof[np.arange(len(s)), j]
+        frac = np.where(p1 > p0, (level - p0) / np.where(p1 > p0, p1 - p0, 1.0), 0.5)
+        cross = t[j - 1] + 0.25 * np.clip(frac, 0.0, 1.0)
+        pts = base + cross[:, None] * n
+        pts, s_ok = pts[ok], s[ok]
+        for end, dist in ((k, s_ok), ((k + 1) % 4, length - s_ok)):
+            sel = (dist > 2.0) & (dist <= near_fraction * length)
+            lines[(end, k)] = _fit_line(pts[sel])
+    for k in range(4):
+        l1, l2 = lines[(k, (k - 1) % 4)], lines[(k, k)]
+        if l1 is None or l2 is None:
+            continue
+        (p1, n1), (p2, n2) = l1, l2
+        A = np.array([n1, n2])
+        if abs(np.linalg.det(A)) < 1e-6:
+            continue
+        x = np.linalg.solve(A, np.array([n1 @ p1, n2 @ p2]))
+        if np.linalg.norm(x - c[k]) <= max_shift_px:
+            out[k] = x
+    return out
+
+
+def partial_corners(grey: np.ndarray, threshold: float | None = None, *,
+                    min_area_px: float = 200.0, border_px: float = 4.0) -> np.ndarray:
+    """Candidate corners (M, 2) [px] of a tag cut by the image border: the vertices of each
+    large dark region's convex hull that lie inside the image (a region's hull runs along the
+    tag's outer edges and the image border, never into its code), refined by cornerSubPix.
+
+    Args:
+        grey: (H, W) uint8; threshold: grey level between the black print and the white
+            sheet (None: Otsu's); min_area_px: smallest dark region considered [px];
+            border_px: vertices this close to the image border are where the square leaves
+            the image, not its corners.
+    """
+    h, w = grey.shape
+    if threshold is None:
+        threshold, _ = cv2.threshold(grey, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    dark = (grey < threshold).astype(np.uint8)
+    contours, _ = cv2.findContours(dark, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    found = []
+    for contour in contours:
+        if cv2.contourArea(contour) < min_area_px:
+            continue
+        hull = cv2.convexHull(contour)
+        poly = cv2.approxPolyDP(hull, max(2.0, 0.02 * cv2.arcLength(hull, True)), True).reshape(-1, 2)
+        for u, v in poly.astype(float):
+            if border_px <= u <= w - 1 - border_px and border_px <= v <= h - 1 - border_px:
+                found.append((u, v))
+    if not found:
+        return np.zeros((0, 2))
+    pts = np.array(found, np.float32).reshape(-1, 1, 2)
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.01)
+    cv2.cornerSubPix(grey, pts, (5, 5), (-1, -1), criteria)
+    return pts.reshape(-1, 2).astype(float)
+
+
 @dataclass(frozen=True)
 class TagDetection:
     """One detected tag: corners (4, 2) [px] in point order (``point_0..point_3``), and its id."""
@@ -151,7 +275,7 @@ class TagDetector:
 
     def __init__(self, family: str = DEFAULT_FAMILY, tag_id: int = 0, *,
                  refine_window_px: int = 5, refine_accuracy_px: float = 0.01,
-                 refine_iterations: int = 50) -> None:
+                 refine_iterations: int = 50, edge_refine: bool = True) -> None:
         check_tag(family, tag_id)
         self.family, self.tag_id = family, int(tag_id)
         params = cv2.aruco.DetectorParameters()
@@ -162,24 +286,42 @@ class TagDetector:
         self.parameters = params
         self._detector = cv2.aruco.ArucoDetector(dictionary(family), params)
         self._order = np.argsort(CORNER_TO_POINT)
+        self._cells = dictionary(family).markerSize + 2
+        #: Refine the corners further by intersecting the sides (:func:`refine_by_edges`).
+        self.edge_refine = edge_refine
 
     def detect(self, image: np.ndarray) -> TagDetection | None:
         """The tag in ``image`` (H, W[, 3]) uint8, or None if it is not found whole."""
-        corners, ids, _ = self._detector.detectMarkers(to_grey(image))
+        grey = to_grey(image)
+        corners, ids, _ = self._detector.detectMarkers(grey)
         if ids is None:
             return None
         for c, i in zip(corners, np.asarray(ids).ravel()):
             if int(i) == self.tag_id:
                 uv = np.asarray(c, dtype=float).reshape(4, 2)
+                if self.edge_refine:
+                    uv = refine_by_edges(grey, uv, self._cells)
                 return TagDetection(uv[self._order], int(i))
         return None
 
-    def measure(self, image: np.ndarray, n_points: int = 4) -> tuple[np.ndarray, np.ndarray]:
-        """(uv (4, 2) [px], NaN rows where not visible; visible (4,) bool): every corner when
-        the tag is found, none otherwise (module docstring)."""
+    def measure(self, image: np.ndarray, tracker=None, threshold: float | None = None,
+                n_points: int = 4) -> tuple[np.ndarray, np.ndarray]:
+        """(uv (4, 2) [px], NaN rows where not visible; visible (4,) bool).
+
+        The tag found whole: its four corners, identified by the tag's corner order (and the
+        ``tracker``, a ``PointTracker``, told where they are). Not found: with a tracker, the
+        corners of the partly visible square (:func:`partial_corners`), identified by the
+        tracker as blobs are (nearest to where each point was or is predicted, within its
+        gate); without one, nothing (module docstring, docs/tag.md).
+        """
         if n_points != 4:
             raise ValueError(f"a tag target has 4 points, the scene has {n_points}")
-        found = self.detect(image)
-        if found is None:
+        grey = to_grey(image)
+        found = self.detect(grey)
+        if found is not None:
+            if tracker is not None:
+                tracker.update(found.corners)
+            return found.corners.copy(), np.ones(4, bool)
+        if tracker is None:
             return np.full((4, 2), np.nan), np.zeros(4, bool)
-        return found.corners.copy(), np.ones(4, bool)
+        return tracker.update(partial_corners(grey, threshold))
