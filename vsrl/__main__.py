@@ -12,8 +12,12 @@ code is the command's (`vsrl run TASK --help` shows the run's options).
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import sys
+import textwrap
+
+from vsrl.bench import BENCHMARKS  # the table only: vsrl/bench/__init__.py imports nothing
 
 #: subcommand -> (module with main(argv), one-line summary for `vsrl --help`).
 COMMANDS = {
@@ -21,8 +25,7 @@ COMMANDS = {
     "sweep": ("vsrl.sweep", "run every point of a sweep file (local pool or Ray), resumable"),
     "report": ("vsrl.report", "Table 3 over seeds beside the paper; `report controllers`: the ranking"),
     "train": ("vsrl.train", "train a deep-RL baseline or a learned controller's recipe (Stable-Baselines3)"),
-    "bench": ("vsrl.bench", "benchmarks: loop, learning, timebase, micro, controllers, render, peers,\n"
-              "          random-actions, vector"),
+    "bench": ("vsrl.bench", "benchmarks: " + ", ".join(BENCHMARKS)),
     "ros": ("vsrl.ros.__main__", "ROS 2: `ros sim` the task's scene as a robot (loopback-only DDS unless --network)"),
 }
 
@@ -32,7 +35,9 @@ def usage() -> str:
     lines = ["usage: vsrl COMMAND [ARGS ...]", "",
              "Simulator and controllers for learning visual servo control (hybrid NN-RL / IBVS).", "",
              "commands:"]
-    lines += [f"  {name:<{width}}  {summary}" for name, (_, summary) in COMMANDS.items()]
+    for name, (_, summary) in COMMANDS.items():
+        wrapped = textwrap.wrap(summary, 96 - width, break_on_hyphens=False)
+        lines += [f"  {name:<{width}}  {wrapped[0]}", *(f"  {'':<{width}}  {w}" for w in wrapped[1:])]
     lines += ["", "`vsrl COMMAND --help` shows the options of a command."]
     return "\n".join(lines)
 
@@ -48,7 +53,9 @@ def main(argv=None) -> int:
         print(f"vsrl {vsrl.__version__}")
         return 0
     if not argv or argv[0] not in COMMANDS:
-        problem = "no command given" if not argv else f"unknown command {argv[0]!r}"
+        close = difflib.get_close_matches(argv[0], list(COMMANDS), n=1, cutoff=0.6) if argv else []
+        problem = ("no command given" if not argv else f"unknown command {argv[0]!r}"
+                   + (f"; did you mean {close[0]!r}?" if close else ""))
         print(f"{usage()}\n\nerror: {problem}", file=sys.stderr)
         return 2
     module = importlib.import_module(COMMANDS[argv[0]][0])

@@ -1,7 +1,5 @@
-"""`python -m vsrl.bench loop|learning|timebase|micro|controllers|render|peers|random-actions|vector|ros
-[options]`; see `vsrl.bench.loop`, `vsrl.bench.learning`, `vsrl.bench.timebase`, `vsrl.bench.micro`,
-`vsrl.experiments.controller_bench`, `vsrl.bench.render`, `vsrl.bench.peers`,
-`vsrl.bench.random_actions`, `vsrl.bench.vector` and `vsrl.bench.ros_loop`."""
+"""`python -m vsrl.bench NAME [options]` (also `vsrl bench NAME`), one benchmark of the table
+in vsrl/bench/__init__.py; `vsrl bench NAME --help` shows its options."""
 
 from __future__ import annotations
 
@@ -12,14 +10,19 @@ from pathlib import Path
 
 import numpy as np
 
+from . import BENCHMARKS
 from .common import DEFAULT_TASK
 
 
 def parse_args(argv):
     p = argparse.ArgumentParser(prog="python -m vsrl.bench", description=__doc__)
-    sub = p.add_subparsers(dest="which", required=True)
+    sub = p.add_subparsers(dest="which", required=True, metavar="NAME")
+    # Every benchmark, in the table's order, so --help lists them all; the ones with a main
+    # of their own are dispatched before this parser runs (main below).
+    for name, (_, summary) in BENCHMARKS.items():
+        sub.add_parser(name, help=summary, description=summary)
     for name in ("loop", "learning"):
-        s = sub.add_parser(name)
+        s = sub.choices[name]
         s.add_argument("--task", type=Path, default=DEFAULT_TASK)
         s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
         s.add_argument("--torch-threads", type=int, default=1)
@@ -34,16 +37,16 @@ def parse_args(argv):
                       help="train on the episode's own database instead of a full one")
     loop.add_argument("--foreground", action="store_true",
                       help="train and write the log inside the loop instead of on worker threads")
-    timebase = sub.add_parser("timebase", help="iteration cost and twist tracking per clock")
+    timebase = sub.choices["timebase"]
     timebase.add_argument("--iterations", type=int, default=200)
     timebase.add_argument("--json", type=Path, help="also write the report as JSON here")
-    gym = sub.add_parser("gym", help="Gymnasium env.step against a vsrl.run iteration")
+    gym = sub.choices["gym"]
     gym.add_argument("--task", type=Path, help="default tasks/6_3_ibvs.toml")
     gym.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     gym.add_argument("--iterations", type=int, default=300)
     gym.add_argument("--repeats", type=int, default=3)
     gym.add_argument("--json", type=Path, help="also write the report as JSON here")
-    micro = sub.add_parser("micro", help="recorder frame, trajectory append, blob detection")
+    micro = sub.choices["micro"]
     micro.add_argument("--frames", type=int, default=100, help="recorder frames")
     micro.add_argument("--json", type=Path, help="also write the report as JSON here")
     learning = sub.choices["learning"]
@@ -55,31 +58,20 @@ def parse_args(argv):
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and not argv[0].startswith("-") and argv[0] not in BENCHMARKS:
+        import difflib
+
+        close = difflib.get_close_matches(argv[0], list(BENCHMARKS), n=1, cutoff=0.6)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        print(f"error: unknown benchmark {argv[0]!r}{hint} (benchmarks: {', '.join(BENCHMARKS)})",
+              file=sys.stderr)
+        return 2
     # Benchmarks with their own options: each module's main(argv) parses them.
-    if argv[:1] == ["controllers"]:
-        from vsrl.experiments.controller_bench import main as controllers_main
+    module = BENCHMARKS.get(argv[0], (None,))[0] if argv else None
+    if module is not None:
+        import importlib
 
-        return controllers_main(argv[1:])
-    if argv[:1] == ["render"]:
-        from .render import main as render_main
-
-        return render_main(argv[1:])
-    if argv[:1] == ["peers"]:
-        from .peers import main as peers_main
-
-        return peers_main(argv[1:])
-    if argv[:1] == ["random-actions"]:
-        from .random_actions import main as random_actions_main
-
-        return random_actions_main(argv[1:])
-    if argv[:1] == ["ros"]:
-        from .ros_loop import main as ros_main
-
-        return ros_main(argv[1:])
-    if argv[:1] == ["vector"]:
-        from .vector import main as vector_main
-
-        return vector_main(argv[1:])
+        return importlib.import_module(module).main(argv[1:])
     args = parse_args(argv)
     if args.which == "timebase":
         from .timebase import format_reports, run_timebase_benchmark
