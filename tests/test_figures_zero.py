@@ -14,6 +14,8 @@ from matplotlib.patches import Rectangle
 from vsrl.experiments import controller_bench as bench
 from vsrl.experiments import figure as bars
 
+_close = matplotlib.pyplot.close  # the real one: tests below replace it to keep a figure open
+
 
 def _record(ctrl: str, start_set: str, seed: int, dist: str, converged: bool, iterations: int = 500):
     return {"id": f"{ctrl}-{start_set}-{seed}-{dist}", "status": "converged" if converged else "max_iterations",
@@ -102,7 +104,7 @@ def test_the_sweep_summary_marks_zero_success(tmp_path, monkeypatch):
         assert np.allclose([x for x, _ in _no_success_markers(top)], [0.2])  # b, the second bar
         assert len(_no_success_markers(bottom)) == 1
     finally:
-        matplotlib.pyplot.close(fig)
+        _close(fig)
 
 
 def test_the_table3_replot_redraws_from_results_json(tmp_path):
@@ -114,3 +116,32 @@ def test_the_table3_replot_redraws_from_results_json(tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(t3.ReportError, match="results.json"):
         t3.replot(tmp_path / "missing")
+
+
+def test_training_curves_start_the_success_rate_at_zero_and_name_the_task(tmp_path, monkeypatch):
+    from vsrl.rl import recipes
+    from vsrl.rl.training import write_episodes
+
+    (tmp_path / "policies").mkdir()
+    (tmp_path / "docs" / "bench").mkdir(parents=True)
+    (tmp_path / "policies" / "toy.json").write_text(json.dumps(
+        {"task": {"name": "learned_toy", "overrides": ['scene.plant="arm"']}, "training": {"status": "done"}}))
+    write_episodes(tmp_path / "docs" / "bench" / "learned_toy_episodes.csv",
+                   [{"step": 40 * (i + 1), "return": -1.0, "length": 40, "status": "target_lost",
+                     "success": False} for i in range(30)])
+    seen = {}
+    monkeypatch.setattr(matplotlib.pyplot, "close", lambda fig: seen.setdefault("fig", fig))
+    png = recipes.replot("toy", root=tmp_path)
+    fig = seen["fig"]
+    try:
+        assert png.read_bytes()[:4] == b"\x89PNG"
+        ret, success, length = fig.axes
+        assert "learned_toy" in ret.get_title() and "UR5" in ret.get_title()
+        lo, hi = success.get_ylim()
+        assert lo < 0 and hi >= 100 and "[%]" in success.get_ylabel()  # a 0 % line shows
+        assert "0 %" in " ".join(t.get_text() for t in success.texts)
+        assert all(ax.get_ylabel().strip() for ax in fig.axes) and "iterations" in length.get_xlabel()
+    finally:
+        _close(fig)
+    with pytest.raises(recipes.BadInput, match="missing"):
+        recipes.replot("missing", root=tmp_path)

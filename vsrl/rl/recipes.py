@@ -267,8 +267,16 @@ def write_episodes(path: Path, episodes: list[dict]) -> None:
         w.writerows(episodes)
 
 
+def curves_title(task_name: str, plant: str, status: str = "done") -> str:
+    """The curves' title: the learned controller's task name (policy.json task.name), PPO,
+    the plant."""
+    return (f"{task_name}: PPO training ({'free camera' if plant == 'free' else 'UR5 arm'})"
+            + (" - interrupted" if status == "interrupted" else ""))
+
+
 def plot_curves(path: Path, episodes: list[dict], title: str) -> None:
-    """Episode return, success rate and length over training steps (100-episode means)."""
+    """Episode return, success rate [%] and length over training steps (100-episode means).
+    A training step is one control iteration of one environment."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -277,25 +285,54 @@ def plot_curves(path: Path, episodes: list[dict], title: str) -> None:
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     steps = np.array([e["step"] for e in episodes])
-    for ax, key, label in ((axes[0], "return", "episode return"), (axes[1], "success", "success rate"),
-                           (axes[2], "length", "episode length [iterations]")):
+    for ax, key, label in ((axes[0], "return", "episode return\n(sum of rewards)"),
+                           (axes[1], "success", "success [%]\n(mean of 100 episodes)"),
+                           (axes[2], "length", "episode length\n[iterations]")):
         y = np.array([float(e[key]) for e in episodes])
-        if key != "success":
+        if key == "success":
+            y = 100.0 * y
+        else:
             ax.plot(steps, y, ".", alpha=0.2, ms=2, label="episodes")
         w = min(100, len(y))
         if w >= 1:
             ax.plot(steps[w - 1:], np.convolve(y, np.ones(w) / w, mode="valid"), "-", label=f"mean of {w}")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    # From zero, so that 93 % does not look like a collapse, and a little below it, so that a
+    # rate of 0 is a line above the axis rather than hidden in it.
+    axes[1].set_ylim(-3, 103)
+    if episodes and not any(e["success"] for e in episodes):
+        axes[1].text(0.5, 0.1, "no episode succeeded (0 %)", transform=axes[1].transAxes,
+                     ha="center", fontsize=9)
     if episodes:
-        axes[0].legend()
+        axes[0].legend(loc="lower right", fontsize=8)
     else:
         axes[0].text(0.5, 0.5, "no episode finished yet", transform=axes[0].transAxes, ha="center")
     axes[0].set_title(title)
-    axes[2].set_xlabel("training step")
+    axes[2].set_xlabel("training step [control iterations, all environments]")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def replot(name: str, root: Path = REPO_ROOT) -> Path:
+    """Redraw a shipped controller's curves, ``docs/bench/learned_NAME_curves.png``, from its
+    ``docs/bench/learned_NAME_episodes.csv`` and the training facts of ``policies/NAME.json``
+    (no training). BadInput when one of them is missing or unreadable."""
+    from .training import read_episodes
+
+    desc_path = root / "policies" / f"{name}.json"
+    csv_path = root / "docs" / "bench" / f"learned_{name}_episodes.csv"
+    try:
+        desc = json.loads(desc_path.read_text())
+        episodes = read_episodes(csv_path)
+        task = desc["task"]
+    except (OSError, ValueError, KeyError) as err:
+        raise BadInput(f"--replot {name}: needs {desc_path} and {csv_path}: {err}") from None
+    plant = "arm" if 'scene.plant="arm"' in task.get("overrides", []) else "free"
+    png = root / "docs" / "bench" / f"learned_{name}_curves.png"
+    plot_curves(png, episodes, curves_title(task["name"], plant, desc.get("training", {}).get("status", "done")))
+    return png
 
 
 def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: int, command: str,
@@ -339,9 +376,7 @@ def save(out: Path, name: str, model, episodes, wall: float, steps: int, seed: i
     path = policy_file.save(out / "policy.json", model, "ppo", facts)
     write_episodes(out / "episodes.csv", episodes)
     if episodes or checkpoint:  # a training run's, even stopped before its first episode ended
-        plot_curves(out / "curves.png", episodes, f"PPO, learned controller {name!r} "
-                    f"({'free camera' if recipe.plant == 'free' else 'UR5 arm'})"
-                    + (" - interrupted" if status == "interrupted" else ""))
+        plot_curves(out / "curves.png", episodes, curves_title(facts["task"]["name"], recipe.plant, status))
     if checkpoint:
         training_stop.save_checkpoint(model, out / "logs", {"run": str(out), "recipe": name})
     summary = {"status": status, "recipe": name, "steps": int(steps), "requested_steps": requested,
@@ -391,6 +426,8 @@ def parse_args(argv):
                    help="no training: a policy whose action is 0 (the base controller alone)")
     p.add_argument("--ship", metavar="NAME", help="also copy the policy to policies/NAME.json and its "
                    "curves to docs/bench/learned_NAME_*")
+    p.add_argument("--replot", metavar="NAME", help="no training: redraw docs/bench/learned_NAME_curves.png "
+                   "from docs/bench/learned_NAME_episodes.csv and policies/NAME.json")
     p.add_argument("--quiet", action="store_true")
     return p.parse_args(argv)
 
@@ -447,6 +484,9 @@ def _main(args, argv: list[str], prog: str) -> int:
 
     from . import training_stop
 
+    if args.replot:
+        print(f"curves: {replot(args.replot)}")
+        return EXIT_OK
     resumed = _resumed_run(args) if args.resume is not None else None
     if args.recipe is None:
         raise BadInput("--recipe NAME is needed (or --resume RUN_DIR)")

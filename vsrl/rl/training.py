@@ -207,7 +207,8 @@ def plot_curves(path: Path, episodes: list[dict], title: str) -> None:
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     steps = np.array([e["step"] for e in episodes], dtype=float)
-    for ax, key, label in ((axes[0], "return", "episode return"), (axes[1], "length", "episode length [iterations]")):
+    for ax, key, label in ((axes[0], "return", "episode return\n(sum of rewards)"),
+                           (axes[1], "length", "episode length\n[iterations]")):
         y = np.array([e[key] for e in episodes], dtype=float)
         ax.plot(steps, y, ".", alpha=0.4, label="episodes")
         if len(y) >= 2:
@@ -217,7 +218,7 @@ def plot_curves(path: Path, episodes: list[dict], title: str) -> None:
         ax.grid(alpha=0.3)
     axes[0].legend()
     axes[0].set_title(title)
-    axes[1].set_xlabel("training step")
+    axes[1].set_xlabel("training step [control iterations]")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
