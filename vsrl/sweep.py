@@ -97,6 +97,19 @@ def draw_summary(out: Path, sweep: spec.Sweep, records: list[dict]) -> Path | No
                                 "seeds pooled", split=sweep.split)
 
 
+def check_overrides(sweep: spec.Sweep, jobs: list[dict], extra: list[str]) -> None:
+    """Mistakes every point would share, found before any point runs (ConfigError, exit 2)
+    instead of as one error record per point: a key of a sweep axis that no task file has,
+    and a bad --set (each task file validated with the --set overrides alone)."""
+    from vsrl.servo.config import check_keys, load_text, parse_override
+
+    axis_keys = {".".join(parse_override(o)[0]) for pt in sweep.points for o in pt.overrides}
+    check_keys(sorted(axis_keys), str(sweep.source))
+    if extra:
+        for task, text in {j["task"]: j["task_text"] for j in jobs}.items():
+            load_text(text, task, list(extra))
+
+
 def _selection(args) -> str:
     parts = [f"--only {o}" for o in args.only] + [f"--set {o}" for o in args.overrides]
     return " ".join(parts)
@@ -111,6 +124,13 @@ def main(argv=None) -> int:
         jobs = [j for p, j in zip(sweep.points, all_jobs) if id(p) in selected]
         current_ids = {j["id"] for j in all_jobs}
     except (spec.SweepError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    from vsrl.servo.config import ConfigError
+
+    try:
+        check_overrides(sweep, all_jobs, args.overrides)
+    except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if args.backend == "ray" and not args.summarize_only:

@@ -111,12 +111,14 @@ class Sweep:
     def resolve_task(self, task: str) -> Path:
         """Find a task path: relative to the sweep file, then the CWD, then the repo root."""
         p = Path(task)
-        if p.is_absolute():
+        if p.is_absolute() and p.is_file():
             return p
-        for base in (self.source.parent, Path.cwd(), REPO_ROOT):
+        for base in () if p.is_absolute() else (self.source.parent, Path.cwd(), REPO_ROOT):
             if (base / p).is_file():
                 return base / p
-        raise SweepError(f"{self.source}: task file {task!r} not found")
+        from vsrl.servo.task_files import did_you_mean
+
+        raise SweepError(f"{self.source}: task file {task!r} not found{did_you_mean(p)}")
 
 
 def toml_value(value) -> str:
@@ -230,7 +232,9 @@ def parse(text: str, source: Path) -> Sweep:
 def load(path: Path) -> Sweep:
     path = Path(path)
     if not path.is_file():
-        raise SweepError(f"{path}: sweep file not found")
+        from vsrl.servo.task_files import SWEEPS_DIR, not_found
+
+        raise SweepError(not_found(path, "sweep file", SWEEPS_DIR))
     return parse(path.read_text(), path)
 
 

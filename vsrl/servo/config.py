@@ -390,6 +390,20 @@ def _keys_at(path) -> list[str]:
     return list(_keys(cls)) if _is_settings(cls) else []
 
 
+def check_keys(keys, source: str = "<config>", origin: str = "") -> None:
+    """ConfigError (with a did-you-mean) for the first dotted key of ``keys`` that no task
+    file may set, e.g. a sweep axis's "scene.widht"; the values are not looked at."""
+    for dotted in keys:
+        path = [k for k in str(dotted).split(".") if k]
+        for i, key in enumerate(path):
+            known = _keys_at(path[:i])
+            if key not in known:
+                err = _unknown(tuple(path[:i]), key, MISSING, known, source)
+                raise ConfigError(err.message, source, err.key, MISSING, origin)
+            if not _keys_at(path[: i + 1]):
+                break  # a value (its own keys, e.g. of a start.box table, are the schema's)
+
+
 @functools.cache
 def _all_keys(cls: Any = None, prefix: tuple = ()) -> tuple[str, ...]:
     """Every dotted key of the schema (tables included), for did-you-mean across sections."""
