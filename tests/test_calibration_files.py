@@ -274,3 +274,34 @@ def test_config_toml_names_the_file_absolutely_and_reruns_from_anywhere(tmp_path
     monkeypatch.chdir(elsewhere)
     assert _run(tmp_path / "a/config.toml", tmp_path / "b") == runner.EXIT_NOT_CONVERGED
     assert (tmp_path / "a/trajectory.csv").read_bytes() == (tmp_path / "b/trajectory.csv").read_bytes()
+
+
+def test_the_examples_of_docs_camera_md_read():
+    import re
+    import textwrap
+
+    doc = (REPO / "docs/camera.md").read_text()
+    section = doc[doc.index("## Calibration files"):doc.index("## How exact")]
+    blocks = re.findall(r"```(\w+)\n(.*?)```", section, re.S)
+    formats = [parse_calibration(textwrap.dedent(body), f"camera.md {lang}", (640, 480)).format
+               for lang, body in blocks]
+    assert formats == ["ros", "opencv-yaml", "opencv-xml", "json", "visp"]
+
+
+def test_every_relative_file_of_a_task_is_written_absolute(tmp_path):
+    from vsrl.servo.config import load_text, to_toml
+    from vsrl.servo.env import absolute_paths
+
+    for name in ("scene.xml", "cam.yaml", "policy.json"):
+        (tmp_path / name).write_text("x")
+    text = ('[scene]\nmodel_file = "scene.xml"\n[camera]\ncalibration_file = "cam.yaml"\n'
+            '[controller]\npolicy = "policy.json"\n')
+    task = tmp_path / "t.toml"
+    cfg = load_text(text, str(task))
+    again = load_text(to_toml(absolute_paths(cfg, str(task))), "elsewhere/config.toml")
+    assert again.scene.model_file == str(tmp_path / "scene.xml")
+    assert again.camera.calibration_file == str(tmp_path / "cam.yaml")
+    assert again.controller.policy == str(tmp_path / "policy.json")
+    # A name that resolves to nothing stays as given (the build reports it).
+    missing = load_text('[camera]\ncalibration_file = "none.yaml"\n', str(task))
+    assert absolute_paths(missing, str(task)).camera.calibration_file == "none.yaml"
