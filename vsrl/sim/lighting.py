@@ -19,6 +19,9 @@ from vsrl.util import checks as _checks
 
 #: The geom whose material is the target's plate (models/target_*.xml).
 PLATE_GEOM = "target_plate"
+#: The printed sheet of the AprilTag target (models/target_apriltag.xml): the plate factor
+#: dims it with the plate (its black print with it, as paper under less light).
+SHEET_GEOM = "tag_sheet"
 #: Largest plate factor: the modelled plate (0.96 grey) brought to pure white.
 PLATE_MAX = 1.04
 #: Largest tilt of the lights [deg]: beyond it the key light grazes the target.
@@ -106,6 +109,9 @@ class Lighting:
         self._plate_geom = plate[0] if plate else -1
         self._plate_rgba = (np.array(m.mat_rgba[self._plate_mat], copy=True) if self._plate_mat >= 0
                             else np.array(m.geom_rgba[self._plate_geom], copy=True) if plate else None)
+        sheet = [g for g in range(m.ngeom) if m.geom(g).name == SHEET_GEOM]
+        self._sheet_mat = int(m.geom_matid[sheet[0]]) if sheet else -1
+        self._sheet_rgba = np.array(m.mat_rgba[self._sheet_mat], copy=True) if self._sheet_mat >= 0 else None
         self.state = LightingState()
 
     def apply(self, state: LightingState) -> None:
@@ -122,4 +128,8 @@ class Lighting:
                 m.mat_rgba[self._plate_mat] = rgba
             else:
                 m.geom_rgba[self._plate_geom] = rgba
+        if self._sheet_rgba is not None:
+            rgba = self._sheet_rgba.copy()
+            rgba[:3] = np.clip(rgba[:3] * state.plate, 0.0, 1.0)
+            m.mat_rgba[self._sheet_mat] = rgba
         self.state = state
