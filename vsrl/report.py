@@ -67,6 +67,13 @@ def main(argv=None) -> int:
         from vsrl.experiments.controller_bench import main as controllers_main
 
         return controllers_main(argv[1:])
+    if argv and not argv[0].startswith("-"):  # report takes one subcommand, controllers
+        import difflib
+
+        hint = "; did you mean 'controllers'?" if difflib.get_close_matches(argv[0], ["controllers"]) else ""
+        print(f"error: unknown report {argv[0]!r}{hint} (`vsrl report` is Table 3; "
+              "`vsrl report controllers` the controller ranking)", file=sys.stderr)
+        return 2
     args = parse_args(argv)
     if args.replot is not None:
         from vsrl.experiments.table3_report import replot

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import difflib
 import sys
 import tomllib
 from pathlib import Path
@@ -154,6 +155,11 @@ def available_controllers(policies: dict[str, str], only: list[str] | None = Non
     policies = {**POLICIES, **policies}
     for name, path in policies.items():
         table[name] = ['controller.kind="policy"', override("controller.policy", str(path))]
+    for name in only or ():
+        if name not in table:
+            close = difflib.get_close_matches(name, list(table), n=1, cutoff=0.6)
+            skipped.append((name, "unknown controller" + (f"; did you mean {close[0]!r}?" if close else "")
+                            + f" (known: {', '.join(table)})"))
     for name, ov in table.items():
         if only and name not in only:
             continue
@@ -400,6 +406,10 @@ def main(argv=None) -> int:
         policies[name] = str(full.relative_to(REPO_ROOT)) if full.is_relative_to(REPO_ROOT) else str(full)
     import vsrl.sim  # noqa: F401 - the renderer's environment, inherited by the workers and stated in the header
     ctrls, skipped = available_controllers(policies, args.only or None)
+    unknown = [f"--only {n}: {why}" for n, why in skipped if why.startswith("unknown controller")]
+    if unknown:
+        print("error: " + "\n  ".join(unknown), file=sys.stderr)
+        return 2
     if not ctrls:
         print("error: no controller to bench" + "".join(f"\n  {n}: {w}" for n, w in skipped), file=sys.stderr)
         return 2
