@@ -145,3 +145,32 @@ def test_training_curves_start_the_success_rate_at_zero_and_name_the_task(tmp_pa
         _close(fig)
     with pytest.raises(recipes.BadInput, match="missing"):
         recipes.replot("missing", root=tmp_path)
+
+
+def test_vector_success_map_marks_failed_bins_and_greys_empty_cells(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from vsrl.bench.vector import SuccessMap, plot_success_map
+
+    rng = np.random.default_rng(0)
+    n = 400
+    roll = rng.uniform(-40, 40, n)  # no start beyond |roll| 40 of the 70 the axis shows: grey cells
+    status = np.where(roll < -20, "no_command", "converged")  # every start below -20 deg fails
+    m = SuccessMap([], SimpleNamespace(distance_m=(0.4, 0.9), elevation_deg=(0.0, 60.0),
+                                       roll_deg=(-60.0, 60.0), tilt_deg=10.0), "", n, 0.1, status,
+                   np.full(n, 50), rng.uniform(0.4, 0.9, n), rng.uniform(0, 60, n), roll, 0)
+    seen = {}
+    monkeypatch.setattr(bars.plt, "close", lambda fig: seen.setdefault("fig", fig))
+    plot_success_map(m, tmp_path / "map.png")
+    fig = seen["fig"]
+    try:
+        dist_ax, elev_ax, roll_ax, cell_ax = fig.axes[:4]
+        marks = _no_success_markers(roll_ax)
+        assert marks and all(x < -20 and y == 0 for x, y in marks)  # the failed roll bins
+        assert not _no_success_markers(dist_ax)
+        mesh = cell_ax.collections[0].get_array()
+        assert np.ma.is_masked(mesh) and mesh.mask.any() and not mesh.mask.all()
+        assert all("[%]" in ax.get_ylabel() for ax in (dist_ax, elev_ax, roll_ax))
+        assert "wide" in fig._suptitle.get_text()
+    finally:
+        _close(fig)

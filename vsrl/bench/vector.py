@@ -219,24 +219,24 @@ def pbvs_outcome(n_starts: int, overrides=()) -> tuple[dict, float, float]:
 
 
 def plot_success_map(m: SuccessMap, path: Path) -> None:
-    import matplotlib
+    """The map's PNG: converged [%] per bin of start distance, elevation and roll, and per
+    (distance, |roll|) cell. A bin with starts and none converged shows an "x" at 0
+    (`vsrl.experiments.figure.rate_bars`); a cell without any start is grey, not 0 %."""
+    from vsrl.experiments import figure as bars
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = bars.plt
     ok = m.status == "converged"
-    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
+    fig, axes = plt.subplots(1, 4, figsize=(17, 4.0))
 
     def rate(ax, x, bins, label):
         idx = np.clip(np.digitize(x, bins) - 1, 0, len(bins) - 2)
         n = np.bincount(idx, minlength=len(bins) - 1)
         k = np.bincount(idx, weights=ok, minlength=len(bins) - 1)
         centres = 0.5 * (bins[:-1] + bins[1:])
-        ax.bar(centres, np.where(n > 0, k / np.maximum(n, 1), np.nan), width=np.diff(bins) * 0.9,
-               color="tab:blue")
+        bars.rate_bars(ax, centres, k, n, np.diff(bins) * 0.9, "tab:blue")
         ax.set_xlabel(label)
-        ax.set_ylabel("converged")
-        ax.set_ylim(0, 1.02)
+        ax.set_ylabel("converged [%]")
+        ax.set_ylim(0, 105)
         ax.grid(alpha=0.3)
 
     sh = m.shell
@@ -247,14 +247,21 @@ def plot_success_map(m: SuccessMap, path: Path) -> None:
     top = max(abs(sh.roll_deg[0]), abs(sh.roll_deg[1])) + sh.tilt_deg
     H, xe, ye = np.histogram2d(m.distance, np.abs(m.roll_deg), bins=(8, 9), range=(sh.distance_m, (0, top)))
     K, _, _ = np.histogram2d(m.distance[ok], np.abs(m.roll_deg[ok]), bins=(xe, ye))
-    im = axes[3].pcolormesh(xe, ye, (K / np.maximum(H, 1)).T, vmin=0, vmax=1, cmap="viridis")
-    axes[3].set_xlabel("start distance [m]")
+    cells = np.ma.masked_where(H == 0, 100.0 * K / np.maximum(H, 1))
+    axes[3].set_facecolor("0.85")  # the masked (empty) cells show the background
+    im = axes[3].pcolormesh(xe, ye, cells.T, vmin=0, vmax=100, cmap="viridis")
+    axes[3].set_xlabel("start distance to target centre [m]")
     axes[3].set_ylabel("|roll| [deg]")
-    fig.colorbar(im, ax=axes[3], label="converged")
+    if (H == 0).any():
+        axes[3].legend(handles=[bars.Patch(facecolor="0.85", edgecolor="0.5", label="no start drawn")],
+                       loc="upper right", fontsize=8)
+    fig.colorbar(im, ax=axes[3], label="converged [%]")
+    if any(line.get_marker() == bars.NO_SUCCESS for ax in axes[:3] for line in ax.get_lines()):
+        fig.legend(handles=[bars.key_handles()[0]], loc="upper right", fontsize=8)  # clear of the bars
     what = f" with {', '.join(m.overrides)}" if m.overrides else ""
-    fig.suptitle(f"Batched IBVS from {m.starts} starts of tasks/wide.toml{what}: "
+    fig.suptitle(f"wide (tasks/wide.toml): batched IBVS from {m.starts} starts{what}: "
                  f"{int(ok.sum())} converged ({100 * ok.mean():.1f} %)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -339,8 +346,11 @@ def report(rows: list[Throughput], maps: list, command: str, pinning: str,
             ]
         if figure:
             lines += ["", f"![success map]({figure})", "",
-                      "Success rate per bin of the start's distance, elevation and roll (read back "
-                      "from the drawn pose; the roll up to the tilts), and over distance x |roll|."]
+                      "Success rate [%] per bin of the start's distance, elevation and roll (read "
+                      "back from the drawn pose; the roll up to the tilts), and over distance x |roll|. "
+                      "An \"x\" at 0 is a bin whose starts all failed; a grey cell holds no start. "
+                      "`--figures-only` redraws the maps alone (a few seconds; the report is left as "
+                      "it is)."]
     if pbvs_rows:
         lines += ["", "## PBVS on the same starts", "",
                   "Batched PBVS (`vsrl.control.batch_pbvs`: the straight-line law and saturation of "
@@ -369,7 +379,19 @@ def main(argv=None) -> int:
     p.add_argument("--map-set", action="append", default=[], metavar="KEY=VALUE",
                    help="a second success map with these overrides of tasks/wide.toml")
     p.add_argument("--out", type=Path, help="markdown report (and FILE.png)")
+    p.add_argument("--figures-only", action="store_true",
+                   help="only the success maps (a few seconds) and their PNGs beside --out: "
+                        "no throughput, no cross-check, the report left as it is")
     args = p.parse_args(argv)
+    if args.figures_only:
+        if not args.out or not args.starts:
+            p.error("--figures-only needs --out (the PNGs go beside it) and --starts > 0")
+        for i, overrides_map in enumerate([[]] + ([args.map_set] if args.map_set else [])):
+            m = ibvs_success_map(args.starts, 0, overrides_map)
+            png = args.out.with_name(f"{args.out.stem}_map{i + 1}.png")
+            plot_success_map(m, png)
+            print(f"{png}: {m.starts} starts, {m.counts()}", flush=True)
+        return 0
     pinning = pin_one_core()
     overrides = [f"disturbances.noise_sigma_px={args.noise}"]
     rows = [single_throughput(overrides, args.single_steps, args.max_steps)]
