@@ -1,4 +1,14 @@
-"""Static PNG figures in the style of the paper's Sections 6-7 (matplotlib, headless)."""
+"""Static PNG figures in the style of the paper's Sections 6-7 (matplotlib, headless).
+
+A run's figures/ (`make_figures`): camera_pose (position [m], roll/pitch/yaw [deg], the desired
+pose dashed), camera_velocity (linear [m/s], angular [deg/s]), image_trajectories (u, v [px],
+the desired features as stars, the hybrid's areas), error_norm ([px], log axis, the stop
+tolerance dashed and the hybrid's step 1 -> 2 iteration dotted; the hybrid switches on the
+tracked point's cell, not on an error level, so there is no switch threshold to draw) and
+switching (delta and the hybrid step). Every title starts with the task's name; every time
+plot is over the iteration, with the time [s] on a second axis on top where an iteration is
+not 1 s (scene.control_dt, e.g. 0.04 s in the *_realtime tasks).
+"""
 
 from __future__ import annotations
 
