@@ -202,6 +202,8 @@ def test_non_finite_numbers_and_a_bad_camera_matrix_are_refused(fmt):
     if fmt == "visp":
         refused(VISP.replace("<px>590.0", "<px>nan"), "<px>", "non-finite")
         refused(VISP.replace("<py>585.0", "<py>big"), "must be a number", "'big'")
+        refused(VISP.replace("<image_width>640", "<image_width>0"), "<image_width> must be a positive integer")
+        refused(VISP.replace("<image_height>480", "<image_height>4.5e2x"), "<image_height> must be a positive integer")
         return
     nan = {"ros": ROS.replace("data: [590.0", "data: [.nan"),
            # OpenCV writes NaN into JSON as .Nan, which is no JSON: Python's NaN is read.
@@ -248,14 +250,18 @@ FAST = ['scene.plant="free"', 'controller.kind="ibvs"', 'features.source="exact"
         "controller.max_iterations=3"]
 
 
-def test_vsrl_run_exits_2_naming_the_file_for_random_bytes(tmp_path, capsys):
+@pytest.mark.parametrize("fmt", ["random", *FILES])
+def test_vsrl_run_exits_2_naming_the_file(fmt, tmp_path, capsys):
+    """Random bytes, or a file of each format cut in half."""
     bad = tmp_path / "cam.yaml"
-    bad.write_bytes(np.random.default_rng(0).bytes(300))
+    if fmt == "random":
+        bad.write_bytes(np.random.default_rng(0).bytes(300))
+    else:
+        bad.write_text(FILES[fmt][:len(FILES[fmt]) // 2])
     code = _run(REPO / "tasks/6_3_ibvs.toml", tmp_path / "out", *FAST, f'camera.calibration_file="{bad}"')
     assert code == runner.EXIT_BAD_INPUT
     err = capsys.readouterr().err
-    assert "camera.calibration_file" in err and str(bad) in err and "not a text file" in err
-    assert "Traceback" not in err
+    assert "camera.calibration_file" in err and f"{bad}: " in err and "Traceback" not in err
 
 
 def test_config_toml_names_the_file_absolutely_and_reruns_from_anywhere(tmp_path, monkeypatch):
