@@ -591,9 +591,9 @@ def blame(err: ConfigError, overridden: dict[str, str], raw: dict | None = None,
     if not by_override:
         return err if key == err.key else _repointed(err, key, "", raw, config)
     path = next(p for p in overridden if _touches(key, p))
-    if key == err.key and not path.startswith(key + "."):
+    if key == err.key and not (path.startswith(key + ".") and isinstance(err.value, dict)):
         return ConfigError(err.message, err.source, err.key, err.value, overridden[path], err.related)
-    if key == err.key:  # a table's check: name the overridden key in it
+    if key == err.key:  # a check of a whole table's value: name the overridden key in it
         return ConfigError(err.message, err.source, path, _value(path, raw, config),
                            overridden[path], err.related)
     return _repointed(err, key, overridden[path], raw, config)
