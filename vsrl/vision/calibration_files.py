@@ -69,6 +69,9 @@ OPENCV_COUNTS = (4, 5, 8, 12, 14)
 #: Names of OpenCV's coefficients past the five vsrl models (all must be 0 to be read).
 EXTRA_NAMES = ("k4", "k5", "k6", "s1", "s2", "s3", "s4", "tau_x", "tau_y")
 
+#: Larger files are refused unread (a ViSP file with its calibration poses is a few kB).
+MAX_BYTES = 16 * 2 ** 20
+
 VISP_WITHOUT = "perspectiveProjWithoutDistortion"
 VISP_WITH = "perspectiveProjWithDistortion"
 VISP_FISHEYE = "ProjWithKannalaBrandtDistortion"
@@ -112,6 +115,9 @@ def read_calibration(path: str | Path, image_size: tuple[int, int] | None = None
     """
     path = Path(path)
     try:
+        if path.is_file() and path.stat().st_size > MAX_BYTES:
+            raise CalibrationFileError(path, f"is {path.stat().st_size} bytes, too large for a "
+                                       f"calibration file (at most {MAX_BYTES})")
         data = path.read_bytes()
     except FileNotFoundError:
         raise CalibrationFileError(path, "calibration file not found") from None
@@ -205,9 +211,8 @@ def _mapping(raw: Any, name: str, fmt: str) -> Calibration:
     missing = [k for k in ("image_width", "image_height", "camera_matrix", "distortion_coefficients")
                if k not in raw]
     if missing:
-        found = ", ".join(map(str, raw)) or "none"
         raise _error(name, fmt, f"missing key{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-                     f"(keys found: {found})")
+                     f"(keys found: {_listed(raw)})")
     width, height = (_size(name, fmt, k, raw[k]) for k in ("image_width", "image_height"))
     K = _table_matrix(name, fmt, "camera_matrix", raw["camera_matrix"], (3, 3))
     D = _table_matrix(name, fmt, "distortion_coefficients", raw["distortion_coefficients"], None)
@@ -220,6 +225,13 @@ def _mapping(raw: Any, name: str, fmt: str) -> Calibration:
     camera_name = raw.get("camera_name", "")
     return _calibration(name, fmt, width, height, K, D.ravel(), model or None,
                         camera_name if isinstance(camera_name, str) else str(camera_name))
+
+
+def _listed(keys, most: int = 8) -> str:
+    """The first ``most`` keys, each cut to 40 characters (a text file's lines can be keys)."""
+    keys = [str(k) if len(str(k)) <= 40 else str(k)[:37] + "..." for k in keys]
+    shown = ", ".join(keys[:most]) + (f", ... ({len(keys)} in all)" if len(keys) > most else "")
+    return shown or "none"
 
 
 def _kind(value: Any) -> str:
@@ -320,7 +332,7 @@ def _opencv(text: str, name: str, fmt: str) -> Calibration:
                    if k not in keys]
         if missing:
             raise _error(name, fmt, f"missing key{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-                         f"(keys found: {', '.join(keys) or 'none'})")
+                         f"(keys found: {_listed(keys)})")
         width, height = (_cv_size(fs, name, fmt, k) for k in ("image_width", "image_height"))
         K = _cv_matrix(fs, name, fmt, "camera_matrix")
         D = _cv_matrix(fs, name, fmt, "distortion_coefficients")
