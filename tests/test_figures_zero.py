@@ -36,8 +36,8 @@ def _bench_records():
     return out
 
 
-@pytest.fixture
-def bench_figure():
+@pytest.fixture(scope="module")
+def bench_figure():  # drawn once: the tests below only read it
     records = _bench_records()
     fig = bench.figure_of(records, bench.set_order(records))
     yield fig
