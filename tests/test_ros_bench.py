@@ -1,5 +1,5 @@
 """`vsrl bench ros` in miniature: a few lockstep iterations of the sim + servo pair over
-loopback DDS against the in-process loop (177 x 144, exact features). The figures are printed by
+loopback DDS (the UDP-only profile) against the in-process loop (177 x 144, exact features). The figures are printed by
 the bench, never asserted (no timing assertions); this checks that the pieces run and report."""
 
 from __future__ import annotations
@@ -14,19 +14,21 @@ pytest.importorskip("rclpy")
 def test_bench_rows_for_one_size(capsys):
     from vsrl.bench import ros_loop
 
-    rows = ros_loop.measure(ros_loop.TASK, (177, 144), "exact", ["shm", "udp"], iterations=8,
-                            seed=0)
-    assert [row.transport for row in rows] == ["shm", "udp"]
+    # UDP only: it is the transport with sockets of its own to check; every other ROS test
+    # runs on the default (shared-memory) profile.
+    rows = ros_loop.measure(ros_loop.TASK, (177, 144), "exact", ["udp"], iterations=8, seed=0)
+    assert [row.transport for row in rows] == ["udp"]
     for row in rows:
         assert row.size == (177, 144)
         assert row.iterations == row.ros_iterations == 8 - 1 - ros_loop.WARMUP
-        for value in (row.inprocess_ms, row.ros_ms, row.inprocess_p90_ms, row.ros_p90_ms):
-            assert math.isfinite(value) and value > 0
+        for value in (row.inprocess_ms, row.ros_ms, row.inprocess_p90_ms, row.ros_p90_ms,
+                      row.inprocess_cpu_ms, row.ros_cpu_ms):
+            assert math.isfinite(value) and value >= 0
         assert row.notes == []  # the pair ended as vsrl.run did (max_iterations, 8 iterations)
         # the nodes' sockets were read while they ran; ros_loop raises if one left loopback
         assert row.sockets > 0
     text = ros_loop.format_rows(rows)
-    assert "177 x 144" in text and "shm" in text and "udp" in text
+    assert "177 x 144" in text and "udp" in text and "CPU" in text
 
 
 def test_the_udp_only_profile_is_chosen_by_name_and_stays_on_loopback():

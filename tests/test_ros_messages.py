@@ -30,6 +30,23 @@ def test_colour_images_round_trip(encoding):
     np.testing.assert_array_equal(m.image_array(msg, expect_size=(640, 480)), image)
 
 
+def test_a_reused_image_message_takes_the_new_pixels_and_stamp_in_place():
+    first = m.image_msg(_image(seed=1), "cam", 1.0)
+    again = m.image_msg(_image(seed=2), "cam", 2.0, reuse=first)
+    assert again is first and m.seconds(again.header.stamp) == 2.0
+    np.testing.assert_array_equal(m.image_array(again), _image(seed=2))
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    sent = deserialize_message(serialize_message(again), type(again))
+    np.testing.assert_array_equal(m.image_array(sent), _image(seed=2))
+    # another size or encoding: a message of its own, the old one untouched
+    small = m.image_msg(_image((10, 12, 3), seed=3), "cam", 3.0, reuse=first)
+    assert small is not first and (small.width, small.height) == (12, 10)
+    mono = m.image_msg(_image((480, 640), seed=4), "cam", 4.0, reuse=first)
+    assert mono is not first and mono.encoding == "mono8"
+    np.testing.assert_array_equal(m.image_array(first), _image(seed=2))
+
+
 def test_mono8_is_luma_and_round_trips():
     grey = _image((480, 640))
     np.testing.assert_array_equal(m.image_array(m.image_msg(grey, "c", 0.0)), grey)

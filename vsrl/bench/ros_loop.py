@@ -62,6 +62,11 @@ class Row:
     ros_ms: float
     inprocess_p90_ms: float
     ros_p90_ms: float
+    #: CPU time per iteration [ms], mean over the timed iterations: the in-process loop's
+    #: process, and the sim's plus the servo's (both processes, every thread). Unlike the wall
+    #: times, these barely move with the load of a shared machine.
+    inprocess_cpu_ms: float
+    ros_cpu_ms: float
     iterations: int
     ros_iterations: int
     sockets: int  # UDP/TCP sockets seen in the sim and servo processes (all loopback)
@@ -70,6 +75,10 @@ class Row:
     @property
     def added_ms(self) -> float:
         return self.ros_ms - self.inprocess_ms
+
+    @property
+    def added_cpu_ms(self) -> float:
+        return self.ros_cpu_ms - self.inprocess_cpu_ms
 
 
 def _overrides(size, source, extra=()) -> list[str]:
@@ -82,7 +91,8 @@ def _overrides(size, source, extra=()) -> list[str]:
 
 # -- the in-process loop -------------------------------------------------------------------
 def inprocess_loop(task: Path, overrides: list[str], seed: int, iterations: int):
-    """``vsrl.run``'s loop for ``iterations`` iterations: (per-iteration times [s], result)."""
+    """``vsrl.run``'s loop for ``iterations`` iterations: (per-iteration times [s], CPU seconds
+    of this process at each row, result)."""
     from vsrl.servo.build import build_episode
     from vsrl.servo.episode import run_episode
 
@@ -90,12 +100,23 @@ def inprocess_loop(task: Path, overrides: list[str], seed: int, iterations: int)
                            f"controller.max_iterations={iterations}"])
     ep = build_episode(cfg, str(task))
     stamps: list[float] = []
+    cpu: list[float] = []
+
+    def progress(k, e, info):
+        stamps.append(time.perf_counter())
+        cpu.append(time.process_time())
+
     try:
-        result = run_episode(ep.env, ep.controller, seed=seed,
-                             progress=lambda k, e, info: stamps.append(time.perf_counter()))
+        result = run_episode(ep.env, ep.controller, seed=seed, progress=progress)
     finally:
         ep.close()
-    return np.diff(stamps), result
+    return np.diff(stamps), np.asarray(cpu), result
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time [s] of process ``pid``, all its threads (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 # -- the ROS loop --------------------------------------------------------------------------
@@ -140,7 +161,8 @@ def _domain_id() -> int:
 def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
              transport: str = "shm", out: Path | None = None, timeout: float = 300.0):
     """The sim and servo nodes in two processes, lockstep, for ``iterations`` iterations:
-    (per-iteration times [s], number of sockets checked, the servo's output folder)."""
+    (per-iteration times [s], CPU seconds of sim + servo at each status, number of sockets
+    checked, the servo's output folder)."""
     from vsrl.ros import network
 
     domain = _domain_id()
@@ -160,6 +182,7 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
                              cwd=REPO_ROOT, env=env, stdout=(out / "servo.log").open("w"),
                              stderr=subprocess.STDOUT, text=True)
     stamps: list[float] = []
+    cpu: list[float] = []
     checked, bad = 0, []
     context = node = executor = None
     sim = None
@@ -175,9 +198,15 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
         node = rclpy.create_node(f"vsrl_bench_{domain}", context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
+        def on_status(msg):
+            stamps.append(time.perf_counter())
+            try:
+                cpu.append(cpu_seconds(servo.pid) + cpu_seconds(sim.pid))
+            except (FileNotFoundError, ProcessLookupError):  # a node ended: the run is over
+                cpu.append(float("nan"))
+
         sub = node.create_subscription(
-            String, STATUS, lambda msg: stamps.append(time.perf_counter()),
-            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+            String, STATUS, on_status, QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         deadline = time.monotonic() + timeout
         # The sim starts once this listener hears the servo (which waits for its first image),
         # so that no iteration goes by before DDS has matched them.
@@ -228,7 +257,7 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
                            + (out / "servo.log").read_text())
     # One status per row, then one for the observation that ended the budget (no row): the
     # intervals between rows, as the in-process loop's.
-    return np.diff(stamps[:iterations]), checked, out
+    return np.diff(stamps[:iterations]), np.asarray(cpu[:iterations]), checked, out
 
 
 def measure(task: Path, size, source: str, transports, iterations: int, seed: int) -> list[Row]:
@@ -236,14 +265,16 @@ def measure(task: Path, size, source: str, transports, iterations: int, seed: in
     two medians are averaged: on a shared machine the load drifts between runs."""
     overrides = _overrides(size, source)
     ms = lambda t, q: 1e3 * float(np.percentile(t[WARMUP:], q))
-    t_before, result = inprocess_loop(task, overrides, seed, iterations)
+    # CPU per iteration from the row after the warm-up to the last one
+    cpu_ms = lambda c: 1e3 * float(c[-1] - c[WARMUP]) / (len(c) - 1 - WARMUP)
+    t_before, c_before, result = inprocess_loop(task, overrides, seed, iterations)
     ros = [(transport, *ros_loop(task, overrides, seed, iterations, transport))
            for transport in transports]
-    t_after, _ = inprocess_loop(task, overrides, seed, iterations)
-    if min(len(t_before), *(len(t) for _, t, _, _ in ros)) <= WARMUP:
+    t_after, c_after, _ = inprocess_loop(task, overrides, seed, iterations)
+    if min(len(t_before), *(len(t) for _, t, _, _, _ in ros)) <= WARMUP:
         raise RuntimeError(f"too few iterations to time ({iterations}; {WARMUP} are warm-up)")
     rows = []
-    for transport, t_ros, sockets, out in ros:
+    for transport, t_ros, c_ros, sockets, out in ros:
         summary = json.loads((out / "summary.json").read_text())
         notes = []
         if summary["status"] != result.status or abs(summary["iterations"] - result.iterations) > 1:
@@ -252,19 +283,24 @@ def measure(task: Path, size, source: str, transports, iterations: int, seed: in
         rows.append(Row(size=tuple(size), source=source, transport=transport,
                         inprocess_ms=(ms(t_before, 50) + ms(t_after, 50)) / 2, ros_ms=ms(t_ros, 50),
                         inprocess_p90_ms=max(ms(t_before, 90), ms(t_after, 90)),
-                        ros_p90_ms=ms(t_ros, 90), iterations=len(t_before) - WARMUP,
+                        ros_p90_ms=ms(t_ros, 90),
+                        inprocess_cpu_ms=(cpu_ms(c_before) + cpu_ms(c_after)) / 2,
+                        ros_cpu_ms=cpu_ms(c_ros), iterations=len(t_before) - WARMUP,
                         ros_iterations=len(t_ros) - WARMUP, sockets=sockets, notes=notes))
     return rows
 
 
 def format_rows(rows: list[Row]) -> str:
     lines = [(f"{'size':>9} {'features':>8} {'transport':>9} {'in-process':>10} {'ROS':>8} "
-              f"{'added':>8} {'in p90':>8} {'ROS p90':>8} {'timed':>6} {'sockets':>7}"),
-             f"{'':>9} {'':>8} {'':>9} {'ms':>10} {'ms':>8} {'ms':>8} {'ms':>8} {'ms':>8}"]
+              f"{'added':>8} {'in p90':>8} {'ROS p90':>8} {'in CPU':>7} {'ROS CPU':>7} "
+              f"{'added':>7} {'timed':>6} {'sockets':>7}"),
+             f"{'':>9} {'':>8} {'':>9} {'ms':>10} {'ms':>8} {'ms':>8} {'ms':>8} {'ms':>8} "
+             f"{'ms':>7} {'ms':>7} {'CPU ms':>7}"]
     for r in rows:
         lines.append(f"{r.size[0]:>4} x {r.size[1]:<3} {r.source:>8} {r.transport:>9} "
                      f"{r.inprocess_ms:>10.2f} {r.ros_ms:>8.2f} {r.added_ms:>8.2f} "
-                     f"{r.inprocess_p90_ms:>8.2f} {r.ros_p90_ms:>8.2f} {r.ros_iterations:>6} "
+                     f"{r.inprocess_p90_ms:>8.2f} {r.ros_p90_ms:>8.2f} {r.inprocess_cpu_ms:>7.2f} "
+                     f"{r.ros_cpu_ms:>7.2f} {r.added_cpu_ms:>7.2f} {r.ros_iterations:>6} "
                      f"{r.sockets:>7}" + ("  " + "; ".join(r.notes) if r.notes else ""))
     return "\n".join(lines)
 
@@ -305,7 +341,7 @@ def side_by_side(figure: Path, seed: int = 0, workdir: Path | None = None,
         vsrl_run.main([str(task), *settings, "--seed", str(seed), "--out", str(ref),
                        "--no-figures", "--quiet"])
         cfg = load_task(task, list(overrides))
-        _, _, ros = ros_loop(task, list(overrides), seed, cfg.controller.max_iterations,
+        _, _, _, ros = ros_loop(task, list(overrides), seed, cfg.controller.max_iterations,
                              out=workdir / f"ros{row}", timeout=1800.0)
         a, b = _csv(ref / "trajectory.csv"), _csv(ros / "trajectory.csv")
         sa = json.loads((ref / "summary.json").read_text())
@@ -375,9 +411,11 @@ def main(argv=None) -> int:
             print("\n".join(format_rows(new).splitlines()[2:]), flush=True)
     print()
     print(format_rows(rows))
-    print("added = ROS median - in-process median; target <= 3 ms at 640 x 480")
+    print("added = ROS median - in-process median (wall time); added CPU = the same with the CPU "
+          "time per iteration (sim + servo processes); target <= 3 ms at 640 x 480")
     if args.json:
-        args.json.write_text(json.dumps([{**r.__dict__, "added_ms": r.added_ms} for r in rows],
+        args.json.write_text(json.dumps([{**r.__dict__, "added_ms": r.added_ms,
+                                          "added_cpu_ms": r.added_cpu_ms} for r in rows],
                                         indent=2))
     return 0
 

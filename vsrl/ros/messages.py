@@ -58,11 +58,16 @@ def header(frame_id: str, seconds_: float) -> Header:
 
 
 # -- images --------------------------------------------------------------------------------
-def image_msg(image: np.ndarray, frame_id: str, seconds_: float, encoding: str | None = None) -> Image:
+def image_msg(image: np.ndarray, frame_id: str, seconds_: float, encoding: str | None = None,
+              reuse: Image | None = None) -> Image:
     """sensor_msgs/Image of an (H, W, 3) rgb (or (H, W) grey) uint8 array.
 
     encoding: "rgb8" / "bgr8" for 3 channels (default rgb8), "mono8" for 1 (default for 2-D
     arrays); a 3-channel array asked for "mono8" is converted with ITU-R 601 luma weights.
+    reuse: a message this function returned before; when its size and encoding match, the
+    pixels are copied into its buffer and it is returned (a fresh 0.9 MB buffer per 640 x 480
+    frame costs ~1 ms or more, the copy ~0.05 ms). Only for a publisher's own message: rclpy's
+    publish serialises before it returns, so the message is free again right after.
     """
     image = np.asarray(image)
     if image.dtype != np.uint8:
@@ -81,6 +86,11 @@ def image_msg(image: np.ndarray, frame_id: str, seconds_: float, encoding: str |
         raise MessageError(f"a {encoding} image needs shape (H, W{', 3' if channels == 3 else ''}),"
                            f" got {image.shape}")
     height, width = image.shape[:2]
+    if (reuse is not None and (reuse.height, reuse.width, reuse.encoding) == (height, width, encoding)
+            and len(reuse.data) == image.size):
+        np.copyto(np.frombuffer(reuse.data, np.uint8).reshape(image.shape), image)
+        reuse.header = header(frame_id, seconds_)
+        return reuse
     msg = Image(header=header(frame_id, seconds_), height=height, width=width,
                 encoding=encoding, is_bigendian=0, step=width * channels)
     msg.data = np.ascontiguousarray(image).tobytes()

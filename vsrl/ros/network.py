@@ -182,6 +182,21 @@ def new_context(domain_id: int | None = None, network: bool = False, args=None):
     return context
 
 
+def executor(context=None):
+    """The executor the vsrl nodes spin on: rclpy's EventsExecutor (its callbacks dispatched from
+    C++ as events arrive) where this rclpy has it, else the SingleThreadedExecutor. Per lockstep
+    iteration the Python executor's wait-set rebuild and polling cost milliseconds of CPU on
+    these machines (docs/bench/ros.md); both spin with ``spin_once(timeout_sec=...)``.
+    Call only after :func:`init` or :func:`new_context`."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # an older rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
+
+
 def add_options(parser) -> None:
     """The options every vsrl ROS command takes: --domain-id, --network (DDS defaults, for a
     real robot network, instead of the loopback profile) and --log-level."""

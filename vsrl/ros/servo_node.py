@@ -382,8 +382,12 @@ class ServoNode:
         obs = servo.last
         self._publish_twist(twist, msg.header.stamp)
         frame, t = self.params["optical_frame"], m.seconds(msg.header.stamp)
-        self.pub_features.publish(m.polygon_msg(obs.features.uv, frame, t))
-        self.pub_error.publish(self._Float64(data=float(obs.error_norm)))
+        # For viewers (rviz2, rerun): built only while one listens, since a PolygonStamped of
+        # Point32 objects costs about half a millisecond of Python per iteration.
+        if self.pub_features.get_subscription_count():
+            self.pub_features.publish(m.polygon_msg(obs.features.uv, frame, t))
+        if self.pub_error.get_subscription_count():
+            self.pub_error.publish(self._Float64(data=float(obs.error_norm)))
         self.pub_status.publish(self._String(data=f"{servo.status or 'running'} {obs.iteration}"))
         if servo.status is not None:
             self.node.get_logger().info(f"episode over: {servo.status} after {len(servo.traj)} "
@@ -531,7 +535,6 @@ def _run(cfg, args, out: Path, ros_args: list) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     rclpy = network.import_rclpy(network=args.network, domain_id=args.domain_id)
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     network.init(args=["vsrl_servo", *ros_args], network=args.network, domain_id=args.domain_id,
@@ -542,7 +545,7 @@ def _run(cfg, args, out: Path, ros_args: list) -> int:
         node = ServoNode(servo, use_pose=needs_pose(cfg), overrides={
             "stale_timeout": args.stale_timeout, "first_image_timeout": args.first_image_timeout,
             **{name: getattr(args, name) for name in PARAMETERS if hasattr(args, name)}})
-        executor = SingleThreadedExecutor()
+        executor = network.executor()
         executor.add_node(node.node)
         while not stop and not node.done and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)

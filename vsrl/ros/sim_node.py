@@ -39,6 +39,7 @@ still runs, so a client waiting for the next image is answered).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import signal
 import sys
@@ -211,6 +212,7 @@ class SimNode:
         self.timer = (self.node.create_timer(robot.control_dt, self._on_tick)
                       if self.mode == "realtime" else None)
         self.published = 0
+        self._info = self._image = None  # messages reused from one iteration to the next
         self.publish(robot.reset())
         self.node.get_logger().info(
             f"vsrl sim up ({self.mode}): images on {p['image_topic']}, twists on {p['command_topic']}")
@@ -274,12 +276,16 @@ class SimNode:
             self.pub_joints.publish(self._JointState(
                 header=m.header("", t), name=list(snap.joint_names),
                 position=snap.joint_positions.tolist(), velocity=snap.joint_velocities.tolist()))
-        env = self.robot.env
-        self.pub_info.publish(m.camera_info_msg(env.intrinsics, env.lens, p["optical_frame"], t))
+        if self._info is None:  # the camera does not change: only the stamp is new
+            env = self.robot.env
+            self._info = m.camera_info_msg(env.intrinsics, env.lens, p["optical_frame"], t)
+        self._info.header = m.header(p["optical_frame"], t)
+        self.pub_info.publish(self._info)
         self.pub_status.publish(self._String(data=f"{snap.status} {snap.iteration}"))
         # The image last: a lockstep client that waits for it has every other message of the
         # iteration already on its way (same publisher order per topic is all DDS promises).
-        self.pub_image.publish(m.image_msg(snap.image, p["optical_frame"], t, p["encoding"]))
+        self._image = m.image_msg(snap.image, p["optical_frame"], t, p["encoding"], reuse=self._image)
+        self.pub_image.publish(self._image)
         self.published += 1
 
 
@@ -328,7 +334,12 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     from vsrl.servo.env import ServoEnv
 
-    env = ServoEnv(cfg, str(args.task))
+    # The sim's own view of the episode (its status topic, the zero twist with nothing in view)
+    # is the ground truth, the exact projection: a robot has no blob detector, and measuring
+    # the image here as well as in the servo would cost a second feature pipeline per iteration.
+    # The image it publishes is rendered either way.
+    truth = cfg.model_copy(update={"features": dataclasses.replace(cfg.features, source="exact")})
+    env = ServoEnv(truth, str(args.task))
     stop = []
 
     def on_signal(signum, frame):
@@ -339,7 +350,6 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     rclpy = network.import_rclpy(network=args.network, domain_id=args.domain_id)
     # rclpy's modules only once network.configure has put the loopback profile in force
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     network.init(args=["vsrl_sim", *ros_args], network=args.network, domain_id=args.domain_id,
@@ -351,7 +361,7 @@ def main(argv=None) -> int:
             "mode": args.mode, "encoding": args.encoding, "command_timeout": args.command_timeout,
             "image_topic": args.image_topic, "camera_info_topic": args.camera_info_topic,
             "command_topic": args.command_topic})
-        executor = SingleThreadedExecutor()
+        executor = network.executor()
         executor.add_node(sim.node)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
