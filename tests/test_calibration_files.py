@@ -103,6 +103,8 @@ def test_every_format_reads_the_same_camera_whatever_the_file_is_called(fmt, tmp
     assert cal.format == fmt and cal.intrinsics == CAMERA
     expect = [-0.1, 0, 0, 0, 0] if fmt == "visp" else D
     np.testing.assert_array_equal(cal.distortion.coefficients, expect)
+    # Written on Windows (CRLF, a byte-order mark): the same camera.
+    assert parse_calibration("\ufeff" + FILES[fmt].replace("\n", "\r\n")) == cal
 
 
 def test_visp_kud_is_opencvs_k1_exactly():
