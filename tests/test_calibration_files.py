@@ -290,7 +290,7 @@ def test_the_examples_of_docs_camera_md_read():
 
     doc = (REPO / "docs/camera.md").read_text()
     section = doc[doc.index("## Calibration files"):doc.index("## How exact")]
-    blocks = re.findall(r"```(\w+)\n(.*?)```", section, re.S)
+    blocks = re.findall(r"```(\w+)\n(.*?)```", section, re.DOTALL)
     formats = [parse_calibration(textwrap.dedent(body), f"camera.md {lang}", (640, 480)).format
                for lang, body in blocks]
     assert formats == ["ros", "opencv-yaml", "opencv-xml", "json", "visp"]

@@ -47,10 +47,10 @@ BASE = ['scene.plant="free"', 'controller.kind="ibvs"', 'features.source="pixels
         "disturbances.noise_sigma_px=0.0", 'run.rerun="off"', 'camera.controller_distortion="known"']
 #: Table 1's start [m, deg] in frame o, and the box the other starts are drawn from.
 TABLE1 = ((0.688, -0.7, -0.5), (5.0, -5.0, 5.0))
-BOX = dict(position_m=(0.1, 0.1, 0.1), rpy_deg=(10.0, 10.0, 10.0))
+BOX = {"position_m": (0.1, 0.1, 0.1), "rpy_deg": (10.0, 10.0, 10.0)}
 #: Around the desired pose (0.5 m from the target, discs ~35 px across) with the points spread
 #: over the whole image, out to its edges, where a lens bends the most.
-NEAR_DESIRED = dict(position_m=(0.15, 0.15, 0.1), rpy_deg=(15.0, 15.0, 15.0))
+NEAR_DESIRED = {"position_m": (0.15, 0.15, 0.1), "rpy_deg": (15.0, 15.0, 15.0)}
 MARGIN_PX = 30.0
 #: name -> overrides of the camera.
 CAMERAS = {
@@ -234,8 +234,8 @@ def synthetic_table() -> str:
 
 
 def table(rows: list[Row]) -> str:
-    lines = ["| camera | poses | points | error mean / max [px] | inward | geometry mean / max | inward "
-             "| pixels mean / max | inward |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [("| camera | poses | points | error mean / max [px] | inward | geometry mean / max | inward "
+              "| pixels mean / max | inward |"), "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r.camera} | {r.poses} | {r.points} | {r.mean_px:.3f} / {r.max_px:.3f} | "
                      f"{r.inward_px:+.3f} | {r.geometry_mean_px:.3f} / {r.geometry_max_px:.3f} | "
@@ -260,16 +260,16 @@ def main(argv=None) -> int:
     commit = git_commit()  # before anything is written
     rows = measure(args.draws, args.seed)
     report = "\n\n".join([
-        table(rows), "Distorted-blob effect alone: flat discs of the given radius in the ideal image, "
-        "|undistort(area centroid of the distorted disc) - centre|, mean / max over 16 directions [px] "
-        "(`synthetic`):", synthetic_table()])
+        table(rows), ("Distorted-blob effect alone: flat discs of the given radius in the ideal image, "
+                      "|undistort(area centroid of the distorted disc) - centre|, mean / max over 16 "
+                      "directions [px] (`synthetic`):"), synthetic_table()])
     print(report)
     if args.json is not None:
         args.json.write_text(json.dumps([asdict(r) for r in rows], indent=1))
     if args.out is not None:
         command = "python -m vsrl.experiments.centroid_accuracy " + " ".join(
             sys.argv[1:] if argv is None else argv)
-        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
         doc = __doc__.split("\n\n", 2)[2].rsplit("\nResults:", 1)[0].strip()
         args.out.write_text(f"# Rendered centroids against the ideal projection\n\n`{command.strip()}` - "
                             f"{stamp}, commit {commit}, {machine()}\n\n{doc}\n\n{report}\n")

@@ -187,7 +187,7 @@ def _yaml(text: str, name: str) -> Any:
     # the messages' line numbers are the file's).
     text = re.sub(r"\A(\s*)%YAML[^\n]*", r"\1#", text)
     try:
-        return yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=_YamlLoader)  # safe: a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
@@ -372,14 +372,14 @@ def _cv_message(exc: BaseException) -> str:
     path and the echoed input: "parsing error: ..." / "assertion failed: !dt.empty()"."""
     cause = exc if isinstance(exc, cv2.error) else (exc.__cause__ or exc.__context__ or exc)
     text = str(cause).strip()
-    m = re.search(r"error: \(-?\d+:([^)]*)\)\s*(.*)", text, re.S)
+    m = re.search(r"error: \(-?\d+:([^)]*)\)\s*(.*)", text, re.DOTALL)
     if not m:
         return text.splitlines()[0][:200] if text else type(exc).__name__
     kind, rest = m.group(1).strip().lower(), m.group(2)
     if kind == "parsing error" and "): " in rest:
         # "parse in function '<the input>(line): what'": what, without the function's quote
         detail = rest.rsplit("): ", 1)[1].strip()
-        detail = detail[:-1] if detail.endswith("'") else detail
+        detail = detail.removesuffix("'")
     else:
         detail = rest.split(" in function ")[0]
     detail = " ".join(detail.split())[:200]
