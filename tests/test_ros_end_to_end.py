@@ -1,5 +1,6 @@
 """End to end over loopback: `vsrl ros sim` and `vsrl ros servo` in two processes reproduce
-`vsrl.run` (lockstep, IBVS on 6.1.1 with exact features, same seed).
+`vsrl.run` (lockstep, same seed): IBVS on 6.1.1 with exact and with rendered features, and the
+hybrid (NN Q-learning, then IBVS) on 6.3 with exact features (a long run, marked slow).
 
 Both processes get the loopback profile through vsrl.ros.network.subprocess_environment (their
 own entry points load it again before rclpy starts); while the servo runs, every UDP/TCP socket
@@ -30,6 +31,10 @@ TASK = ROOT / "tasks" / "6_1_1_ideal_qlearning.toml"
 #: takes thousands; 0.065 and above halt the arm at a singularity on the first step).
 SETTINGS = ["--set", 'controller.kind="ibvs"', "--set", "ibvs.lam=0.05",
             "--set", 'run.rerun="off"', "--seed", "0"]
+HYBRID_TASK = ROOT / "tasks" / "6_3_hybrid.toml"
+#: 6.3's hybrid under its noise, depth and calibration errors: ~900 iterations, the NN trained
+#: online in the servo process as in vsrl.run's.
+HYBRID_SETTINGS = ["--set", 'run.rerun="off"', "--seed", "0"]
 
 
 def _csv(path: Path) -> dict:
@@ -49,25 +54,29 @@ def _sample_sockets(procs, seen: dict, bad: list) -> None:
         seen[name] |= {s.protocol for s in held}
 
 
-@pytest.mark.parametrize("source", ["exact", "pixels"])
-def test_ros_pair_reproduces_vsrl_run(tmp_path, source):
+@pytest.mark.parametrize("task, settings, source, timeout", [
+    pytest.param(TASK, SETTINGS, "exact", 120, id="exact"),
+    pytest.param(TASK, SETTINGS, "pixels", 120, id="pixels"),
+    pytest.param(HYBRID_TASK, HYBRID_SETTINGS, "exact", 900, id="hybrid-6_3",
+                 marks=pytest.mark.slow)])
+def test_ros_pair_reproduces_vsrl_run(tmp_path, task, settings, source, timeout):
     """exact: the projection at the pose the sim publishes; pixels: blobs in the rendered
     image that crossed DDS (6.1.1's true depth still reads the published pose)."""
     from vsrl import run as vsrl_run
 
-    settings = [*SETTINGS, "--set", f'features.source="{source}"']
+    settings = [*settings, "--set", f'features.source="{source}"']
 
     ref_dir = tmp_path / "inproc"
-    assert vsrl_run.main([str(TASK), *settings, "--out", str(ref_dir), "--no-figures",
+    assert vsrl_run.main([str(task), *settings, "--out", str(ref_dir), "--no-figures",
                           "--quiet"]) == 0
     ref = json.loads((ref_dir / "summary.json").read_text())
 
     env = network.subprocess_environment(unique_domain_id())
     ros_dir = tmp_path / "ros"
-    sim = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "sim", str(TASK), *settings],
+    sim = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "sim", str(task), *settings],
                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True)
-    servo = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "servo", str(TASK), *settings,
+    servo = subprocess.Popen([sys.executable, "-m", "vsrl.ros", "servo", str(task), *settings,
                               "--out", str(ros_dir), "--no-figures", "--first-image-timeout", "60"],
                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                              text=True)
@@ -75,7 +84,7 @@ def test_ros_pair_reproduces_vsrl_run(tmp_path, source):
     seen = {"sim": set(), "servo": set()}
     bad: list = []
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + timeout
         while servo.poll() is None and time.monotonic() < deadline:
             _sample_sockets(procs, seen, bad)
             time.sleep(0.2)
