@@ -522,7 +522,7 @@ def _run(cfg, args, out: Path, ros_args: list) -> int:
     from vsrl.sim.plants import PlantError
 
     torch.set_num_threads(1)
-    write_config(cfg, out)
+    write_config(cfg, out, str(args.task))
     try:
         ep = build_episode(cfg, str(args.task))
     except (ConfigError, AssetError, PlantError) as err:
