@@ -173,10 +173,9 @@ class RemoteServo:
                    "output_dir": str(out), **self.ep.notes, **extra})
         telemetry.write_summary_json(summary, out / "summary.json")
         if figures and len(traj) > 0:
-            from vsrl.telemetry.plots import make_figures
+            from vsrl.servo.task_run import write_figures
 
-            make_figures(traj, out / "figures", image_size=(cfg.scene.width, cfg.scene.height),
-                         desired_uv=env.uv_desired, areas_px=env.areas_px(), dt=cfg.scene.control_dt)
+            write_figures(traj, out / "figures", cfg, env)
         return summary
 
 

@@ -111,10 +111,16 @@ def servo(ep: Episode, *, out: Path | None = None, recording: str = "off", figur
     if out is not None:
         telemetry.write_summary_json(summary, out / "summary.json")
         if figures and len(traj) > 0:
-            from vsrl.telemetry.plots import make_figures
-
-            make_figures(traj, out / "figures", image_size=(cfg.scene.width, cfg.scene.height),
-                         desired_uv=env.uv_desired, areas_px=env.areas_px(), dt=cfg.scene.control_dt,
-                         task=cfg.task.name, desired_xyz_o=cfg.desired.position,
-                         desired_rpy_deg_o=cfg.desired.rpy_deg, tolerance_px=cfg.controller.tolerance_px)
+            write_figures(traj, out / "figures", cfg, env)
     return Outcome(result, summary)
+
+
+def write_figures(traj, folder: Path, cfg: TaskConfig, env) -> None:
+    """The run's figures (vsrl.telemetry.plots) into ``folder``, with the task's name, image,
+    desired features and pose, areas, clock and tolerance (also for `vsrl ros servo`'s runs)."""
+    from vsrl.telemetry.plots import make_figures
+
+    make_figures(traj, folder, image_size=(cfg.scene.width, cfg.scene.height),
+                 desired_uv=env.uv_desired, areas_px=env.areas_px(), dt=cfg.scene.control_dt,
+                 task=cfg.task.name, desired_xyz_o=cfg.desired.position,
+                 desired_rpy_deg_o=cfg.desired.rpy_deg, tolerance_px=cfg.controller.tolerance_px)
