@@ -1,6 +1,6 @@
 # One-step set-up: each target creates .venv when it is missing and installs what it needs.
 #   make run        the core dependencies only (simulator, controllers, vision, telemetry)
-#   make test       adds the `dev` extra (pytest, pytest-xdist, hypothesis, Ray, Gymnasium, SB3)
+#   make test       adds the `dev` extra (pytest, pytest-xdist, hypothesis, Ray, Gymnasium, SB3, ROS 2)
 #   make test-fast  the same suite without the long regression runs (`-m "not slow"`)
 # Each install has its own stamp, so `make test` after `make run` adds only the extras.
 PY ?= python3
