@@ -34,6 +34,9 @@ EXPECTED = {
     "table1_near": (494, True, 25),
     "table2_near": (535, False, 14),  # Table 2's side: some points start out of view
     "wide": (53, True, None),  # IBVS on the free camera, lam 0.1
+    # The AprilTag target (docs/tag.md): corners found in the render.
+    "tag_table1": (117, True, None),  # IBVS, lam 0.05
+    "tag_table2": (723, False, 15),  # the hybrid; two of the tag's corners in view at the start
 }
 MARGIN = 1.10
 

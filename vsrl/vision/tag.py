@@ -147,19 +147,24 @@ def _fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def refine_by_edges(grey: np.ndarray, corners: np.ndarray, cells: int, *,
-                    near_fraction: float = 0.25, max_shift_px: float = 1.5) -> np.ndarray:
+                    near_fraction: float = 0.6, max_shift_px: float = 1.5,
+                    degree: int = 2) -> np.ndarray:
     """Corners (4, 2) [px] of the tag's outer square as the intersections of its sides, each
-    side a line fitted to sub-pixel edge points near the corner.
+    side a curve (a parabola by default) fitted to sub-pixel edge points near the corner.
 
     cornerSubPix (the detector's refinement) weighs the corner's tip, whose blur rounds the
     corner; on the render that leaves the corners 0.1-0.2 px inside the square at the Table 1
     start (docs/tag.md). Here each side is sampled every pixel along its length: the edge is
     where the grey profile across it (bilinear samples every 0.25 px, half a cell wide at
-    most) crosses midway between the black border and the white quiet zone. Only the edge
-    points within ``near_fraction`` of the side length of a corner (and more than 2 px from
-    it) fit that corner's two lines, so a lens's curvature bends them little. A corner keeps
-    its input position when a side yields too few points or the intersection moves it by more
-    than ``max_shift_px``.
+    most) crosses midway between the black border and the white quiet zone. The edge points
+    within ``near_fraction`` of the side length of a corner (and more than 2 px from it) fit
+    that corner's two sides: the offset across the side as a polynomial of ``degree`` in the
+    distance along it (a straight side for a pinhole, and the bow a lens gives it with
+    degree 2), intersected by Newton's method on their tangents. A corner keeps its input
+    position when a side yields too few points or the intersection moves it by more than
+    ``max_shift_px``. Measured (docs/bench/tag_accuracy.md): lines over the nearest quarter
+    of each side leave up to 0.36 px with the strong lens (k1 = -0.25), parabolas over 60 %
+    of it 0.14 px, and no worse without a lens.
 
     Args:
         grey: (H, W) uint8 image; corners: (4, 2) [px] in a cyclic order (either direction);
@@ -168,8 +173,7 @@ def refine_by_edges(grey: np.ndarray, corners: np.ndarray, cells: int, *,
     c = np.asarray(corners, dtype=float)
     centre = c.mean(axis=0)
     out = c.copy()
-    near: list[list[np.ndarray]] = [[] for _ in range(4)]  # edge points per corner, per side
-    lines: dict[tuple[int, int], tuple] = {}
+    curves: dict[tuple[int, int], tuple | None] = {}  # (corner, side) -> fitted side
     for k in range(4):
         a, b = c[k], c[(k + 1) % 4]
         length = float(np.linalg.norm(b - a))
@@ -198,21 +202,47 @@ def refine_by_edges(grey: np.ndarray, corners: np.ndarray, cells: int, *,
         cross = t[j - 1] + 0.25 * np.clip(frac, 0.0, 1.0)
         pts = base + cross[:, None] * n
         pts, s_ok = pts[ok], s[ok]
-        for end, dist in ((k, s_ok), ((k + 1) % 4, length - s_ok)):
+        for end, dist, sign in ((k, s_ok, 1.0), ((k + 1) % 4, length - s_ok, -1.0)):
             sel = (dist > 2.0) & (dist <= near_fraction * length)
-            lines[(end, k)] = _fit_line(pts[sel])
+            curves[(end, k)] = _fit_curve(pts[sel], c[end], sign * d, degree)
     for k in range(4):
-        l1, l2 = lines[(k, (k - 1) % 4)], lines[(k, k)]
-        if l1 is None or l2 is None:
-            continue
-        (p1, n1), (p2, n2) = l1, l2
-        A = np.array([n1, n2])
-        if abs(np.linalg.det(A)) < 1e-6:
-            continue
-        x = np.linalg.solve(A, np.array([n1 @ p1, n2 @ p2]))
-        if np.linalg.norm(x - c[k]) <= max_shift_px:
+        x = _intersect(curves[(k, (k - 1) % 4)], curves[(k, k)])
+        if x is not None and np.linalg.norm(x - c[k]) <= max_shift_px:
             out[k] = x
     return out
+
+
+def _fit_curve(points: np.ndarray, origin: np.ndarray, direction: np.ndarray, degree: int):
+    """A side near a corner as offset(s) = polynomial of the distance s from ``origin`` along
+    ``direction``: (origin, direction, normal, coefficients), or None with too few points."""
+    if len(points) < degree + 4:
+        return None
+    normal = np.array([-direction[1], direction[0]])
+    rel = points - origin
+    s_, o = rel @ direction, rel @ normal
+    deg = degree if np.ptp(s_) > 10.0 else 1
+    return origin, direction, normal, np.polyfit(s_, o, deg)
+
+
+def _intersect(c1, c2, iterations: int = 6) -> np.ndarray | None:
+    """Where two fitted sides (``_fit_curve``) meet near both origins: Newton on their
+    tangents, starting at the origins."""
+    if c1 is None or c2 is None:
+        return None
+    s = [0.0, 0.0]
+    x = None
+    for _ in range(iterations):
+        P, T = [], []
+        for (o, d, n, coef), si in zip((c1, c2), s):
+            P.append(o + si * d + np.polyval(coef, si) * n)
+            T.append(d + np.polyval(np.polyder(coef), si) * n)
+        A = np.column_stack([T[0], -T[1]])
+        if abs(np.linalg.det(A)) < 1e-6:
+            return None
+        alpha, _ = np.linalg.solve(A, P[1] - P[0])
+        x = P[0] + alpha * T[0]
+        s = [float((x - c1[0]) @ c1[1]), float((x - c2[0]) @ c2[1])]
+    return x
 
 
 def partial_corners(grey: np.ndarray, threshold: float | None = None, *,
