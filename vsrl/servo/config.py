@@ -28,7 +28,9 @@ The settings only the servo uses (task, start (with its optional distribution, w
 StartBox / StartShell), desired, run, and the servo's own keys of
 controller and rl) are declared here. Unknown keys, wrong
 types, NaN/infinity and out-of-range numbers raise ConfigError naming the file, the key path
-and the value. `controller.kind` must name an entry of vsrl.servo.registry. Angles are in
+and the value (a mistyped key, section or choice with the closest known one; an error caused
+by an override, or by a check across keys that it takes part in, names that override: see
+:func:`blame`). `controller.kind` must name an entry of vsrl.servo.registry. Angles are in
 degrees, lengths in metres, image quantities in pixels. Only `run.py` reads files; this module
 parses text and dicts.
 """

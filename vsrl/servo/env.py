@@ -188,7 +188,8 @@ class ServoEnv:
 
     Building it compiles the scene, renders the desired image and measures s* from it; it
     raises ConfigError for a config the scene cannot satisfy (image larger than the
-    off-screen buffer, desired pose that does not see every point, areas leaving the grid),
+    off-screen buffer, desired pose that does not see every point, areas leaving the grid for
+    a two-step controller, see :meth:`check_areas`),
     AssetError for a model that does not load and PlantError for an unreachable start.
     """
 
