@@ -162,9 +162,9 @@ def refine_by_edges(grey: np.ndarray, corners: np.ndarray, cells: int, *,
     distance along it (a straight side for a pinhole, and the bow a lens gives it with
     degree 2), intersected by Newton's method on their tangents. A corner keeps its input
     position when a side yields too few points or the intersection moves it by more than
-    ``max_shift_px``. Measured (docs/bench/tag_accuracy.md): lines over the nearest quarter
-    of each side leave up to 0.36 px with the strong lens (k1 = -0.25), parabolas over 60 %
-    of it 0.14 px, and no worse without a lens.
+    ``max_shift_px``. Measured (docs/bench/tag_accuracy.md, docs/tag.md): within 0.04 px on
+    average and 0.22 px at most without a lens, 0.25 px at most with the strong lens
+    (k1 = -0.25), where lines over the nearest quarter of each side left 0.36 px.
 
     Args:
         grey: (H, W) uint8 image; corners: (4, 2) [px] in a cyclic order (either direction);
