@@ -96,14 +96,17 @@ def test_corners_lie_within_0_3_px_of_the_projection_in_point_order(episode, pos
         assert err.max() < 0.1, err  # the edge-line refinement: 0.02-0.05 px measured
 
 
-def test_the_tag_is_found_over_the_lighting_range(episode):
+@pytest.mark.parametrize("pose,visible", [(TABLE1, [1, 1, 1, 1]), (TABLE2, [0, 1, 1, 0])])
+def test_the_tag_is_found_over_the_lighting_range(episode, pose, visible):
+    """The whole tag, and the cut tag's corners in view (Otsu's level, not the fixed 60 that
+    loses them in dim light)."""
     corners = [LightingState(i, t, p) for i in LIGHT.intensity for p in LIGHT.plate
                for t in ((LIGHT.tilt_deg, -LIGHT.tilt_deg), (-LIGHT.tilt_deg, LIGHT.tilt_deg))]
     dim_step = LightingState(LIGHT.intensity[0] * LIGHT.step_factor, (0.0, 0.0), LIGHT.plate[0])
     for state in corners + [dim_step]:
-        uv, vis, _, ideal, _ = measure_at(episode.env, TABLE1, state)
-        assert vis.all(), state
-        assert np.linalg.norm(uv - ideal, axis=1).max() < 0.3, state
+        uv, vis, _, ideal, _ = measure_at(episode.env, pose, state)
+        assert vis.tolist() == [bool(v) for v in visible], state
+        assert np.linalg.norm(uv[vis] - ideal[vis], axis=1).max() < 0.3, state
     episode.env.lighting.apply(LightingState())
 
 

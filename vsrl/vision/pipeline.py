@@ -153,7 +153,9 @@ class FeaturePipeline:
         camera's own (distorted) image)."""
         Z_true = None
         if self.source == "pixels" and self.tag is not None:
-            uv, visible = self.tag.measure(image, self.tracker, self.threshold, len(self.points_o))
+            # A cut tag's corners from Otsu's level of each image, whatever features.threshold
+            # (the blobs' level) says: a fixed level loses them in dim light (docs/tag.md).
+            uv, visible = self.tag.measure(image, self.tracker, None, len(self.points_o))
         elif self.source == "pixels":
             centroids, areas = self.detect(image, threshold=self.threshold, min_area=self.min_area,
                                            max_area=self.max_area)

@@ -253,7 +253,8 @@ def partial_corners(grey: np.ndarray, threshold: float | None = None, *,
 
     Args:
         grey: (H, W) uint8; threshold: grey level between the black print and the white
-            sheet (None: Otsu's); min_area_px: smallest dark region considered [px];
+            sheet (None: Otsu's, what the pipeline uses: a fixed level
+            loses the cut tag in the dim end of the [lighting] range); min_area_px: smallest dark region considered [px];
             border_px: vertices this close to the image border are where the square leaves
             the image, not its corners.
     """
