@@ -74,7 +74,10 @@ def default_blueprint(eye=None) -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
-        collapse_panels=True,
+        # The iteration timeline, as the figures: one control iteration per step whatever the clock.
+        rrb.TimePanel(timeline="iteration", state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
     )
 
 

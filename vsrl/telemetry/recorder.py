@@ -24,6 +24,8 @@ from .scalar_columns import ScalarColumns
 _log = logging.getLogger(__name__)
 
 MODES = ("off", "save", "spawn")
+#: Batcher tick [s] of a saved recording (see RerunRecorder.__init__).
+_FILE_FLUSH_TICK_S = 5.0
 
 # Distinct colours for feature points P1..P4 (and more), RGB.
 _POINT_COLORS = np.array(
@@ -120,7 +122,13 @@ class RerunRecorder(Recorder):
         self._series_named: set[str] = set()
         # A private stream, not the global one: several recorders (e.g. parallel runs in tests)
         # must not write into each other's files.
-        self._rec = rr.RecordingStream(app_id, recording_id=recording_id or str(uuid.uuid4()))
+        # A file is read after the run: its chunks are cut by size (2 MiB) and a 5 s tick, not
+        # rerun's 200 ms tick, whose ~2 KB of metadata per chunk and entity made the file grow
+        # with the run's wall time (4.6 MB per 1000 iterations at 12 s, 8.4 MB at 140 s on a
+        # loaded machine). A live viewer keeps the default tick.
+        batcher = rr.ChunkBatcherConfig(flush_tick=_FILE_FLUSH_TICK_S) if mode == "save" else None
+        self._rec = rr.RecordingStream(app_id, recording_id=recording_id or str(uuid.uuid4()),
+                                       batcher_config=batcher)
         blueprint = paths.default_blueprint()
         if mode == "save":
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -483,10 +491,10 @@ _EYE_DIRECTION = np.array([0.55, -1.0, 0.6]) / np.linalg.norm([0.55, -1.0, 0.6])
 
 def _eye(points_w: np.ndarray):
     """(eye position, look target) [m] that frame points (N, 3) [m]: the target their box's
-    centre, the eye along _EYE_DIRECTION at 1.6 box diagonals (a ~35 deg view holds it)."""
+    centre, the eye along _EYE_DIRECTION one box diagonal away (the arm fills the view)."""
     lo, hi = points_w.min(axis=0), points_w.max(axis=0)
     centre = 0.5 * (lo + hi)
-    distance = 1.6 * max(float(np.linalg.norm(hi - lo)), 0.1)
+    distance = max(float(np.linalg.norm(hi - lo)), 0.1)
     return centre + distance * _EYE_DIRECTION, centre
 
 
