@@ -13,8 +13,10 @@ in the image of an upright marker); the texture is laid on the plate so that cor
 point ``point_k`` (``CORNER_TO_POINT``, the identity), whatever the camera's roll.
 
 A tag only partly in view cannot be decoded (the detector needs the whole black border and
-the code inside), so :class:`TagDetector` reports no corner at all then (visibility 0 for
-every point); docs/tag.md measures what the servo does with that at the Table 2 start.
+the code inside). Its corners in view are then found as the vertices of the dark square cut by
+the image border (:func:`partial_corners`) and identified by the pipeline's tracker, as blobs
+are; without a tracker none is reported. docs/tag.md measures what the servo does with that at
+the Table 2 start.
 """
 
 from __future__ import annotations
@@ -135,15 +137,6 @@ def _bilinear(grey: np.ndarray, pts: np.ndarray) -> np.ndarray:
     out = cv2.remap(grey, flat[:, 0].reshape(-1, 1), flat[:, 1].reshape(-1, 1), cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_REPLICATE)
     return out.astype(float).reshape(shape)
-
-
-def _fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Total least squares line (a point on it, unit normal) through points (K, 2), K >= 3."""
-    if len(points) < 3:
-        return None
-    c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c)
-    return c, vt[1]
 
 
 def refine_by_edges(grey: np.ndarray, corners: np.ndarray, cells: int, *,
