@@ -36,7 +36,7 @@ EXPECTED = {
     "wide": (53, True, None),  # IBVS on the free camera, lam 0.1
     # The AprilTag target (docs/tag.md): corners found in the render.
     "tag_table1": (117, True, None),  # IBVS, lam 0.05
-    "tag_table2": (723, False, 15),  # the hybrid; two of the tag's corners in view at the start
+    "tag_table2": (298, False, 15),  # the hybrid, lam 0.02; two of the tag's corners in view at the start
 }
 MARGIN = 1.10
 
