@@ -4,14 +4,14 @@ lighting range, a strong lens), IPPE_SQUARE, and IBVS / PBVS converging on the t
 
 import numpy as np
 import pytest
+from servo_helpers import assert_bad_setting, build, run
 
+from vsrl.sim import poses
 from vsrl.sim.lighting import LightingRandomization, LightingState
 from vsrl.vision import tag
 from vsrl.vision.camera import Intrinsics
 from vsrl.vision.depth import pose_from_points, square_frame
 from vsrl.vision.exact import invert_pose, points_in_camera
-from vsrl.sim import poses
-from servo_helpers import assert_bad_setting, build, run
 
 FREE_TAG = ['scene.plant="free"', 'scene.target="apriltag"', 'controller.kind="ibvs"',
             'disturbances.noise_sigma_px=0.0', "disturbances.calibration=[1.0, 1.0, 1.0, 1.0]",
@@ -69,7 +69,7 @@ def test_every_family_prints_a_tag_its_detector_reads(family):
     n = tag.family_size(family)
     sheet = np.pad(tag.sheet_image(family, n - 1), 40, constant_values=245)
     assert tag.TagDetector(family, n - 1).detect(sheet) is not None
-    assert tag.TagDetector(family, 0 if n > 1 else n - 1).detect(sheet) is None or n == 1
+    assert tag.TagDetector(family, 0).detect(sheet) is None  # another id of the family: ignored
 
 
 def test_ippe_square_gives_the_pose_of_the_exact_corners():

@@ -84,7 +84,7 @@ def measure(draws: int = 40, seed: int = 0) -> list[str]:
                                 + _cells(*_measure_set(env, oMcs, edge)))
             if not overrides:
                 rng = np.random.default_rng(seed)
-                around = [k for k in pose_sets if k.endswith("(+-10 cm, +-10 deg)")][0]
+                around = next(k for k in pose_sets if k.endswith("(+-10 cm, +-10 deg)"))
                 lights = [LightingRandomization().draw(rng) for _ in pose_sets[around]]
                 rows.append(f"| {name}, random light | {around} | cornerSubPix + fitted sides | "
                             + _cells(*_measure_set(env, pose_sets[around], True, lights)))
