@@ -124,8 +124,8 @@ class RerunRecorder(Recorder):
         # must not write into each other's files.
         # A file is read after the run: its chunks are cut by size (2 MiB) and a 5 s tick, not
         # rerun's 200 ms tick, whose ~2 KB of metadata per chunk and entity made the file grow
-        # with the run's wall time (4.6 MB per 1000 iterations at 12 s, 8.4 MB at 140 s on a
-        # loaded machine). A live viewer keeps the default tick.
+        # with the run's wall time (4.6 MB per 1000 iterations at 16 s, 8.1 MB at 145 s on a
+        # loaded machine; docs/rerun.md). A live viewer keeps the default tick.
         batcher = rr.ChunkBatcherConfig(flush_tick=_FILE_FLUSH_TICK_S) if mode == "save" else None
         self._rec = rr.RecordingStream(app_id, recording_id=recording_id or str(uuid.uuid4()),
                                        batcher_config=batcher)
