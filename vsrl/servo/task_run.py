@@ -76,7 +76,8 @@ def servo(ep: Episode, *, out: Path | None = None, recording: str = "off", figur
         recording, out / "recording.rrd" if recording == "save" else None,
         **({} if recording == "off" else {"jpeg_quality": cfg.run.jpeg_quality,
                                           "image_every": cfg.run.image_every}))
-    recorder.log_setup(**env.recorder_setup())
+    if recording != "off":  # its setup reads the scene's meshes off the model (~15 ms): not for nothing
+        recorder.log_setup(**env.recorder_setup())
     try:
         # With recording off, pass no recorder: the loop then skips the per-iteration arm
         # kinematics and pose products that only the recorder consumes.
