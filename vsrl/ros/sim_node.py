@@ -266,7 +266,8 @@ class SimNode:
 
     def publish(self, snap: Snapshot) -> None:
         m, p, t = self._msgs, self.params, self._seconds(snap)
-        if self.pub_clock is not None:
+        # /clock is volatile (a late subscriber gets no old ticks anyway): sent to subscribers only
+        if self.pub_clock is not None and self.pub_clock.get_subscription_count():
             self.pub_clock.publish(self._Clock(clock=m.stamp(t)))
         pose = m.transform_msg(snap.world_camera, p["world_frame"], p["optical_frame"], t)
         self.pub_pose.publish(pose)
