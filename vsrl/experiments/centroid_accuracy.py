@@ -253,9 +253,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, help="also write the report as markdown here, with date, "
                    "commit, machine and command (docs/bench/centroid_accuracy.md)")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
-    import datetime as _dt
-
-    from vsrl.util.provenance import git_commit, machine
+    from vsrl.util.provenance import git_commit, study_report
 
     commit = git_commit()  # before anything is written
     rows = measure(args.draws, args.seed)
@@ -267,12 +265,9 @@ def main(argv=None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps([asdict(r) for r in rows], indent=1))
     if args.out is not None:
-        command = "python -m vsrl.experiments.centroid_accuracy " + " ".join(
-            sys.argv[1:] if argv is None else argv)
-        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
-        doc = __doc__.split("\n\n", 2)[2].rsplit("\nResults:", 1)[0].strip()
-        args.out.write_text(f"# Rendered centroids against the ideal projection\n\n`{command.strip()}` - "
-                            f"{stamp}, commit {commit}, {machine()}\n\n{doc}\n\n{report}\n")
+        args.out.write_text(study_report(
+            "Rendered centroids against the ideal projection", "vsrl.experiments.centroid_accuracy",
+            sys.argv[1:] if argv is None else argv, commit, __doc__, report))
     return 0
 
 

@@ -101,9 +101,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, help="also write the report as markdown here, with date, "
                    "commit, machine and command (docs/bench/tag_accuracy.md)")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
-    import datetime as _dt
-
-    from vsrl.util.provenance import git_commit, machine
+    from vsrl.util.provenance import git_commit, study_report
 
     commit = git_commit()
     header = ["| camera | poses | refinement | found | error mean / max [px] | inward |",
@@ -111,11 +109,9 @@ def main(argv=None) -> int:
     report = "\n".join(header + measure(args.draws, args.seed))
     print(report)
     if args.out is not None:
-        command = "python -m vsrl.experiments.tag_accuracy " + " ".join(sys.argv[1:] if argv is None else argv)
-        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-        doc = __doc__.split("\n\n", 2)[2].rsplit("\nResults:", 1)[0].strip()
-        args.out.write_text(f"# AprilTag corners against the ideal projection\n\n`{command.strip()}` - "
-                            f"{stamp}, commit {commit}, {machine()}\n\n{doc}\n\n{report}\n")
+        args.out.write_text(study_report(
+            "AprilTag corners against the ideal projection", "vsrl.experiments.tag_accuracy",
+            sys.argv[1:] if argv is None else argv, commit, __doc__, report))
     return 0
 
 

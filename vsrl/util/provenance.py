@@ -42,3 +42,17 @@ def machine_facts() -> dict:
     return {"node": platform.node(), "processor": platform.processor() or platform.machine(),
             "cpu_count": os.cpu_count(), "python": platform.python_version(),
             "mujoco_gl": os.environ.get("MUJOCO_GL", "")}
+
+
+def study_report(title: str, module: str, argv: list[str], commit: str, docstring: str,
+                 body: str) -> str:
+    """A study's markdown record: the title, the exact command (``python -m MODULE ARGV``), the
+    UTC date, the commit (read before the study ran, so its own output does not count as a
+    change) and the machine, then the module docstring's description (its text after the
+    first two paragraphs, up to a "Results:" line) and the results."""
+    import datetime as _dt
+
+    command = " ".join(["python -m", module, *argv])
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    doc = docstring.split("\n\n", 2)[2].rsplit("\nResults:", 1)[0].strip()
+    return f"# {title}\n\n`{command}` - {stamp}, commit {commit}, {machine()}\n\n{doc}\n\n{body}\n"
