@@ -303,6 +303,11 @@ def test_graceful_stop_first_signal_requests_the_second_aborts():
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1.0)
+        # the abort is also kept as a flag: a KeyboardInterrupt lost where the handler ran
+        # (a finaliser, library code catching it) still aborts before anything is written
+        assert stop.aborted
+        with pytest.raises(KeyboardInterrupt):
+            stop.check_abort()
     assert signal.getsignal(signal.SIGTERM) is before
 
 

@@ -516,6 +516,7 @@ def _main(args, argv: list[str], prog: str) -> int:
                              f"(Ctrl-C: stop and save; twice: abort)")
             except training_stop.CheckpointError as err:
                 raise BadInput(f"--resume {args.resume}: {err}") from None
+        stop.check_abort()
         # where an uninterrupted run ends: the requested steps rounded up to whole rollouts
         rollout = rollout_steps(RECIPES[args.recipe], args.envs)
         end = -(-requested // rollout) * rollout

@@ -332,6 +332,7 @@ def _main(args) -> int:
                 episodes=resumed["episodes"] if resumed else None)
         except (ConfigError, ValueError) as err:  # CheckpointError is a ValueError
             raise BadInput(str(err)) from None
+        stop.check_abort()
         interrupted = stop.requested and model.num_timesteps < args.steps
         status = "interrupted" if interrupted else "done"
         try:

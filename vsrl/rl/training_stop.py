@@ -63,6 +63,7 @@ class GracefulStop:
     def __init__(self, what: str = "training"):
         self.what = what
         self.requested = False
+        self.aborted = False  # a second signal came
         self.signal: str | None = None  # name of the signal that requested the stop
         self._previous: dict = {}
 
@@ -72,6 +73,7 @@ class GracefulStop:
 
     def _handle(self, signum, frame):
         if self.requested:
+            self.aborted = True
             raise KeyboardInterrupt
         self.request(signal.Signals(signum).name)
         print(f"\n{self.signal}: stopping the {self.what} and saving it (again to abort)",
@@ -88,6 +90,14 @@ class GracefulStop:
             signal.signal(sig, handler)
         self._previous.clear()
 
+    def check_abort(self) -> None:
+        """Raise KeyboardInterrupt if a second signal came. Python runs a signal handler
+        wherever the main thread happens to be, and an exception raised there can be lost (in a
+        finaliser or callback whose errors are only printed, or caught by library code): a
+        recipe calls this before it writes anything, so the abort holds either way."""
+        if self.aborted:
+            raise KeyboardInterrupt
+
     def callback(self):
         """An SB3 ``BaseCallback`` that ends ``learn`` at the next step once a stop is requested."""
         from stable_baselines3.common.callbacks import BaseCallback
@@ -96,6 +106,7 @@ class GracefulStop:
 
         class StopOnRequest(BaseCallback):
             def _on_step(self) -> bool:
+                stop.check_abort()
                 return not stop.requested
 
         return StopOnRequest()
