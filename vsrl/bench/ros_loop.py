@@ -353,7 +353,10 @@ def side_by_side(figure: Path, seed: int = 0, workdir: Path | None = None,
                 label=f"vsrl.run: {sa['status']}, {sa['iterations']} it.")
         ax.plot(b["iteration"], b["error_norm"], lw=1.0, color="C3", ls="--",
                 label=f"ROS lockstep: {sb['status']}, {sb['iterations']} it.")
-        ax.set(xlabel="iteration", ylabel="|s - s*| [px]", title=f"{title}: error norm (Eq 1)")
+        ax.axhline(cfg.controller.tolerance_px, color="k", ls=":", lw=1,
+                   label=f"controller.tolerance_px = {cfg.controller.tolerance_px:g}")
+        ax.set(xlabel="iteration (1 s each)", ylabel="|s - s*| [px]",
+               title=f"{task.stem}: {title}: error norm (Eq 1)")
         ax.set_yscale("log")
         ax.legend()
         ax = axes[row][1]
@@ -365,7 +368,7 @@ def side_by_side(figure: Path, seed: int = 0, workdir: Path | None = None,
                     label="ROS lockstep" if i == 0 else None)
         w, h = cfg.scene.width, cfg.scene.height
         ax.set(xlim=(0, w), ylim=(h, 0), aspect="equal", xlabel="u [px]", ylabel="v [px]",
-               title=f"{title}: image trajectories")
+               title=f"{task.stem}: {title}: image trajectories")
         ax.legend()
     fig.suptitle(f"in-process vsrl.run vs vsrl ros sim + vsrl ros servo (lockstep, seed {seed})")
     fig.tight_layout()
