@@ -333,7 +333,7 @@ def side_by_side(figure: Path, seed: int = 0, workdir: Path | None = None,
     from vsrl import run as vsrl_run
 
     workdir = Path(workdir or tempfile.mkdtemp(prefix="vsrl-ros-side-"))
-    fig, axes = plt.subplots(len(cases), 2, figsize=(11, 4.2 * len(cases)), squeeze=False)
+    fig, axes = plt.subplots(len(cases), 2, figsize=(12, 4.6 * len(cases)), squeeze=False)
     results = []
     for row, (title, task, overrides) in enumerate(cases):
         ref = workdir / f"inproc{row}"
@@ -356,7 +356,7 @@ def side_by_side(figure: Path, seed: int = 0, workdir: Path | None = None,
         ax.axhline(cfg.controller.tolerance_px, color="k", ls=":", lw=1,
                    label=f"controller.tolerance_px = {cfg.controller.tolerance_px:g}")
         ax.set(xlabel="iteration (1 s each)", ylabel="|s - s*| [px]",
-               title=f"{task.stem}: {title}: error norm (Eq 1)")
+               title=f"{task.stem}: {title}\nerror norm (Eq 1)")
         ax.set_yscale("log")
         ax.legend()
         ax = axes[row][1]
@@ -368,7 +368,7 @@ def side_by_side(figure: Path, seed: int = 0, workdir: Path | None = None,
                     label="ROS lockstep" if i == 0 else None)
         w, h = cfg.scene.width, cfg.scene.height
         ax.set(xlim=(0, w), ylim=(h, 0), aspect="equal", xlabel="u [px]", ylabel="v [px]",
-               title=f"{task.stem}: {title}: image trajectories")
+               title=f"{task.stem}: {title}\nimage trajectories")
         ax.legend()
     fig.suptitle(f"in-process vsrl.run vs vsrl ros sim + vsrl ros servo (lockstep, seed {seed})")
     fig.tight_layout()
