@@ -32,9 +32,12 @@ TASK = ROOT / "tasks" / "6_1_1_ideal_qlearning.toml"
 SETTINGS = ["--set", 'controller.kind="ibvs"', "--set", "ibvs.lam=0.05",
             "--set", 'run.rerun="off"', "--seed", "0"]
 HYBRID_TASK = ROOT / "tasks" / "6_3_hybrid.toml"
-#: 6.3's hybrid under its noise, depth and calibration errors: ~900 iterations, the NN trained
-#: online in the servo process as in vsrl.run's.
-HYBRID_SETTINGS = ["--set", 'run.rerun="off"', "--seed", "0"]
+#: 6.3's hybrid under its noise, depth and calibration errors, the NN trained online in the
+#: servo process as in vsrl.run's: its first 300 iterations (step 1 ends near iteration 20,
+#: then step 2 switches between IBVS and NN-RL). The whole run, converged in 917 iterations both
+#: ways, is `vsrl bench ros --side-by-side` (docs/ros_side_by_side.png): about a minute more.
+HYBRID_SETTINGS = ["--set", 'run.rerun="off"', "--set", "controller.max_iterations=300",
+                   "--seed", "0"]
 
 
 def _csv(path: Path) -> dict:
@@ -54,12 +57,12 @@ def _sample_sockets(procs, seen: dict, bad: list) -> None:
         seen[name] |= {s.protocol for s in held}
 
 
-@pytest.mark.parametrize("task, settings, source, timeout", [
-    pytest.param(TASK, SETTINGS, "exact", 120, id="exact"),
-    pytest.param(TASK, SETTINGS, "pixels", 120, id="pixels"),
-    pytest.param(HYBRID_TASK, HYBRID_SETTINGS, "exact", 900, id="hybrid-6_3",
+@pytest.mark.parametrize("task, settings, source, timeout, status", [
+    pytest.param(TASK, SETTINGS, "exact", 120, "converged", id="exact"),
+    pytest.param(TASK, SETTINGS, "pixels", 120, "converged", id="pixels"),
+    pytest.param(HYBRID_TASK, HYBRID_SETTINGS, "exact", 600, "max_iterations", id="hybrid-6_3",
                  marks=pytest.mark.slow)])
-def test_ros_pair_reproduces_vsrl_run(tmp_path, task, settings, source, timeout):
+def test_ros_pair_reproduces_vsrl_run(tmp_path, task, settings, source, timeout, status):
     """exact: the projection at the pose the sim publishes; pixels: blobs in the rendered
     image that crossed DDS (6.1.1's true depth still reads the published pose)."""
     from vsrl import run as vsrl_run
@@ -67,8 +70,9 @@ def test_ros_pair_reproduces_vsrl_run(tmp_path, task, settings, source, timeout)
     settings = [*settings, "--set", f'features.source="{source}"']
 
     ref_dir = tmp_path / "inproc"
+    exit_code = 0 if status == "converged" else 3  # vsrl.run's codes, which the servo keeps
     assert vsrl_run.main([str(task), *settings, "--out", str(ref_dir), "--no-figures",
-                          "--quiet"]) == 0
+                          "--quiet"]) == exit_code
     ref = json.loads((ref_dir / "summary.json").read_text())
 
     env = network.subprocess_environment(unique_domain_id())
@@ -97,13 +101,13 @@ def test_ros_pair_reproduces_vsrl_run(tmp_path, task, settings, source, timeout)
         sim_rc = sim.wait(timeout=30)
         servo.wait(timeout=30)
     servo_log, sim_log = servo.stdout.read(), sim.stdout.read()
-    assert servo_rc == 0, servo_log
+    assert servo_rc == exit_code, servo_log
     assert sim_rc == 0, sim_log
     assert bad == [], bad
     assert "udp" in seen["sim"] and "udp" in seen["servo"], seen  # their DDS was up when read
 
     got = json.loads((ros_dir / "summary.json").read_text())
-    assert got["status"] == ref["status"] == "converged"
+    assert got["status"] == ref["status"] == status
     assert abs(got["iterations"] - ref["iterations"]) <= 1
     assert got["transport"] == "ros2" and got["simulation_pose"] is True
     a, b = _csv(ref_dir / "trajectory.csv"), _csv(ros_dir / "trajectory.csv")
