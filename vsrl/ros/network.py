@@ -182,6 +182,30 @@ def new_context(domain_id: int | None = None, network: bool = False, args=None):
     return context
 
 
+def start_process(node_name: str, ros_args: list, network: bool = False,
+                  domain_id: int | None = None):
+    """A vsrl ROS command's start: SIGINT and SIGTERM only recorded (the command's loop ends on
+    them, then it stops its node and rclpy itself), then rclpy initialised with the loopback
+    profile in force (:func:`init`) and without rclpy's own signal handlers. Returns (rclpy,
+    the list the signals are appended to)."""
+    import signal
+
+    stop: list = []
+
+    def on_signal(signum, frame):
+        stop.append(signum)
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    rclpy = import_rclpy(network=network, domain_id=domain_id)
+    # rclpy's modules only once configure() has put the loopback profile in force
+    from rclpy.signals import SignalHandlerOptions
+
+    init(args=[node_name, *ros_args], network=network, domain_id=domain_id,
+         signal_handler_options=SignalHandlerOptions.NO)
+    return rclpy, stop
+
+
 def executor(context=None):
     """The executor the vsrl nodes spin on: rclpy's EventsExecutor (its callbacks dispatched from
     C++ as events arrive) where this rclpy has it, else the SingleThreadedExecutor. Per lockstep

@@ -526,18 +526,8 @@ def _run(cfg, args, out: Path, ros_args: list) -> int:
         ep = build_episode(cfg, str(args.task))
     except (ConfigError, AssetError, PlantError) as err:
         raise BadInput(str(err)) from None
-    stop: list = []
-
-    def on_signal(signum, frame):
-        stop.append(signum)
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    rclpy = network.import_rclpy(network=args.network, domain_id=args.domain_id)
-    from rclpy.signals import SignalHandlerOptions
-
-    network.init(args=["vsrl_servo", *ros_args], network=args.network, domain_id=args.domain_id,
-                 signal_handler_options=SignalHandlerOptions.NO)
+    rclpy, stop = network.start_process("vsrl_servo", ros_args, network=args.network,
+                                        domain_id=args.domain_id)
     servo = RemoteServo(ep, cfg.run.seed)
     node = executor = None
     try:

@@ -341,20 +341,8 @@ def main(argv=None) -> int:
     # The image it publishes is rendered either way.
     truth = cfg.model_copy(update={"features": dataclasses.replace(cfg.features, source="exact")})
     env = ServoEnv(truth, str(args.task))
-    stop = []
-
-    def on_signal(signum, frame):
-        stop.append(signum)
-
-    # Our own handlers, not rclpy's: the loop below ends, then the node and rclpy shut down.
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    rclpy = network.import_rclpy(network=args.network, domain_id=args.domain_id)
-    # rclpy's modules only once network.configure has put the loopback profile in force
-    from rclpy.signals import SignalHandlerOptions
-
-    network.init(args=["vsrl_sim", *ros_args], network=args.network, domain_id=args.domain_id,
-                 signal_handler_options=SignalHandlerOptions.NO)
+    rclpy, stop = network.start_process("vsrl_sim", ros_args, network=args.network,
+                                        domain_id=args.domain_id)
 
     sim = executor = None
     try:
