@@ -7,18 +7,15 @@ generous deadline) for each state, never for a given time."""
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
 
-from loopback_sockets import unique_domain_id, violations
-from test_ros_sim import OVERRIDES, ROOT, SEED, TASK, Client
+from loopback_sockets import violations
+from test_ros_sim import start_sim
 
-from vsrl.ros import network
 
 #: rad/s: "zero" joint velocity. MuJoCo's velocity servos bring qvel to ~1e-17 within two
 #: control periods of zero commands (measured in-process); a moving joint here is ~0.17 rad/s.
@@ -26,16 +23,8 @@ REST = 1e-6
 
 
 def test_a_stale_command_halts_the_joints():
-    domain_id = unique_domain_id()
-    argv = [sys.executable, "-m", "vsrl.ros", "sim", str(TASK), "--seed", str(SEED), "--mode",
-            "realtime", "--domain-id", str(domain_id), "--set", "scene.control_dt=0.1",
-            "--command-timeout", "0.3"]
-    for item in OVERRIDES:
-        argv += ["--set", item]
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=network.subprocess_environment(domain_id))
-    client = Client(domain_id)
-    client.sim = proc
+    proc, client = start_sim("--mode", "realtime", "--set", "scene.control_dt=0.1",
+                             "--command-timeout", "0.3")
     try:
         client.spin_until(client.counts_reach(1))
 

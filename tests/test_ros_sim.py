@@ -123,17 +123,24 @@ class Client:
         self.context.try_shutdown()
 
 
-@pytest.fixture(scope="module")
-def sim():
+def start_sim(*options: str):
+    """`vsrl ros sim` on TASK in a subprocess on a domain of its own (loopback profile), with
+    OVERRIDES and ``options``, and a Client on that domain: (process, client)."""
     domain_id = unique_domain_id()
     argv = [sys.executable, "-m", "vsrl.ros", "sim", str(TASK), "--seed", str(SEED),
-            "--domain-id", str(domain_id)]
+            "--domain-id", str(domain_id), *options]
     for item in OVERRIDES:
         argv += ["--set", item]
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=network.subprocess_environment(domain_id))
     client = Client(domain_id)
     client.sim = proc
+    return proc, client
+
+
+@pytest.fixture(scope="module")
+def sim():
+    proc, client = start_sim()
     try:
         yield proc, client
     finally:
@@ -223,16 +230,8 @@ def test_realtime_holds_commands_and_halts_when_they_stop():
     client sends until it sees motion, then waits until the camera rests.)"""
     from vsrl.ros import messages
 
-    domain_id = unique_domain_id()
-    argv = [sys.executable, "-m", "vsrl.ros", "sim", str(TASK), "--seed", str(SEED), "--mode",
-            "realtime", "--domain-id", str(domain_id), "--set", "scene.control_dt=0.1",
-            "--command-timeout", "0.3", "--encoding", "mono8"]
-    for item in OVERRIDES:
-        argv += ["--set", item]
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=network.subprocess_environment(domain_id))
-    client = Client(domain_id)
-    client.sim = proc
+    proc, client = start_sim("--mode", "realtime", "--set", "scene.control_dt=0.1",
+                             "--command-timeout", "0.3", "--encoding", "mono8")
     try:
         client.spin_until(client.counts_reach(1))
         start = messages.transform_matrix(client.got["pose"][0])
