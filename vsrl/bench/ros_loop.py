@@ -120,36 +120,6 @@ def cpu_seconds(pid: int) -> float:
 
 
 # -- the ROS loop --------------------------------------------------------------------------
-def _loopback_hex(address: str) -> bool:
-    if len(address) == 8:  # IPv4, host byte order: 127.x.x.x ends in 7F
-        return address[6:8] == "7F"
-    return address in ("00000000000000000000000001000000",  # ::1
-                       ) or (address[:24] == "0000000000000000FFFF0000" and address[30:32] == "7F")
-
-
-def socket_addresses(pid: int) -> list[tuple[str, str, bool]]:
-    """(table, local address in /proc hex, loopback?) of every UDP/TCP socket of ``pid``."""
-    inodes = set()
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
-            target = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
-    found = []
-    for table in ("udp", "udp6", "tcp", "tcp6"):
-        path = Path(f"/proc/{pid}/net/{table}")
-        if not path.exists():
-            continue
-        for line in path.read_text().splitlines()[1:]:
-            fields = line.split()
-            if fields[9] in inodes:
-                address = fields[1].split(":")[0]
-                found.append((table, address, _loopback_hex(address)))
-    return found
-
-
 class NetworkViolation(RuntimeError):
     """A ROS process of the bench held a socket bound beyond loopback."""
 
@@ -164,6 +134,7 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
     (per-iteration times [s], CPU seconds of sim + servo at each status, number of sockets
     checked, the servo's output folder)."""
     from vsrl.ros import network
+    from vsrl.util.sockets import sockets_of, violations
 
     domain = _domain_id()
     base = dict(os.environ)
@@ -225,14 +196,14 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
                 next_check = time.monotonic() + 1.0
                 for proc in (sim, servo):
                     try:
-                        held = socket_addresses(proc.pid)
+                        held = sockets_of(proc.pid)
                     except (FileNotFoundError, ProcessLookupError):
                         continue
                     checked = max(checked, len(held))
-                    bad += [s for s in held if not s[2]]
+                    bad += [s for s in held if not s.loopback]
         for proc in (sim, servo):  # once more, the processes still up
             if proc.poll() is None:
-                bad += [s for s in socket_addresses(proc.pid) if not s[2]]
+                bad += violations(proc.pid)
     finally:
         if executor is not None:
             executor.shutdown()
