@@ -25,9 +25,11 @@ $(STAMP_RUN): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e .
 	touch $@
 
-# dev includes the core: one pip run, and it counts as the run install too.
+# dev includes the core: one pip run, and it counts as the run install too. Then tf2_msgs, which
+# the index lacks, is built from vsrl/ros/interfaces (about 10 s; nothing to do if it imports).
 $(STAMP_DEV): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m vsrl.ros build-interfaces
 	touch $@ $(STAMP_RUN)
 
 install-run: $(STAMP_RUN)

@@ -1,6 +1,7 @@
 """`python -m vsrl.ros COMMAND ...` (also `vsrl ros COMMAND ...`): vsrl over ROS 2 (docs/ros.md).
 
     python -m vsrl.ros sim TASK.toml [--mode lockstep|realtime] [--set K=V] [--seed N] [--network]
+    python -m vsrl.ros build-interfaces [--force] [--prefix P]   # tf2_msgs, for /tf
 
 Every command loads vsrl's loopback-only DDS profile (vsrl/ros/network.py) before rclpy starts,
 unless ``--network`` is given. Exit codes: 0 stopped cleanly (Ctrl-C / SIGTERM), 2 bad input;
@@ -17,6 +18,8 @@ import sys
 COMMANDS = {
     "sim": ("vsrl.ros.sim_node", ("a task's scene as a ROS 2 robot (image, camera_info, joints, "
                                   "pose; takes optical-frame twists)")),
+    "build-interfaces": ("vsrl.ros.build_interfaces",
+                         "build tf2_msgs/TFMessage (for /tf) into this environment"),
 }
 #: commands added by later parts (vsrl ros servo, vsrl ros bench) register here if present.
 for _name, _module, _summary in (
@@ -27,7 +30,8 @@ for _name, _module, _summary in (
 
 def usage() -> str:
     lines = ["usage: python -m vsrl.ros COMMAND [ARGS ...]", "", "commands:"]
-    lines += [f"  {name:<6} {summary}" for name, (_, summary) in COMMANDS.items()]
+    width = max(map(len, COMMANDS))
+    lines += [f"  {name:<{width}} {summary}" for name, (_, summary) in COMMANDS.items()]
     return "\n".join(lines)
 
 
