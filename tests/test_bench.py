@@ -5,6 +5,7 @@ import math
 import os
 
 import numpy as np
+import pytest
 import torch
 
 from vsrl.bench.common import fill_database
@@ -117,3 +118,38 @@ def test_render_benchmark_compares_full_and_target_only_scenes():
     assert len(rows) == 1 and rows[0].samples == 1
     assert rows[0].full_ms > 0 and rows[0].target_ms > 0 and rows[0].backdrop_ms > 0
     assert "scene_free_points.xml" in format_table(rows)
+
+
+def test_ros_bench_sets_each_ros_run_against_the_in_process_runs_around_it(tmp_path, monkeypatch):
+    """`vsrl bench ros --repeats 2` alternates in-process, ROS, in-process, ROS, in-process;
+    hand-worked: in-process medians 10, 12, 8 ms and ROS medians 14, 13 ms give added 3 and 3."""
+    import json
+    from types import SimpleNamespace
+
+    from vsrl.bench import ros_loop
+
+    n = ros_loop.WARMUP + 20
+    in_ms, ros_ms = iter([10.0, 12.0, 8.0]), iter([14.0, 13.0])
+    in_cpu, ros_cpu = iter([1.0, 3.0, 5.0]), iter([6.0, 7.0])  # ms per iteration
+    result = SimpleNamespace(status="max_iterations", iterations=n)
+
+    def fake_inprocess(task, overrides, seed, iterations):
+        return (np.full(n, next(in_ms) / 1e3), np.arange(n + 1) * next(in_cpu) / 1e3, result)
+
+    def fake_ros(task, overrides, seed, iterations, transport):
+        out = tmp_path / f"ros{len(list(tmp_path.iterdir()))}"
+        out.mkdir()
+        (out / "summary.json").write_text(json.dumps({"status": "max_iterations", "iterations": n}))
+        return np.full(n, next(ros_ms) / 1e3), np.arange(n + 1) * next(ros_cpu) / 1e3, 4, out
+
+    monkeypatch.setattr(ros_loop, "inprocess_loop", fake_inprocess)
+    monkeypatch.setattr(ros_loop, "ros_loop", fake_ros)
+    (row,) = ros_loop.measure(ros_loop.TASK, (640, 480), "pixels", ["shm"], n, 0, repeats=2)
+    assert row.added_runs_ms == pytest.approx([14 - 11, 13 - 10])
+    assert row.added_ms == pytest.approx(3.0)
+    assert row.added_cpu_runs_ms == pytest.approx([6 - 2, 7 - 4])
+    assert row.inprocess_ms == pytest.approx(10.0) and row.ros_ms == pytest.approx(13.5)
+    assert row.notes == [] and row.sockets == 4
+    assert "3.00-3.00" in ros_loop.format_rows([row])
+    with pytest.raises(ValueError, match="repeats"):
+        ros_loop.measure(ros_loop.TASK, (640, 480), "pixels", ["shm"], n, 0, repeats=0)

@@ -11,7 +11,8 @@ Two loops of the same task, seed and image size, in one run:
   wall time between two consecutive ``/vsrl_servo/status`` messages (a 20-byte string the servo
   publishes after each twist) seen by this process, a third, passive participant.
 
-Added per iteration = median ROS - median in-process [ms]. Every UDP/TCP socket of the sim and
+Added per iteration = median ROS - median in-process [ms]; with ``--repeats N`` the loops
+alternate and each ROS run is set against the in-process runs before and after it (Row). Every UDP/TCP socket of the sim and
 servo processes is read from /proc while they run and must be on 127.0.0.1 / ::1.
 
 Transports: ``shm`` is the project's loopback profile (vsrl/ros/fastdds_loopback.xml: Fast DDS's
@@ -53,13 +54,19 @@ WARMUP = 5
 
 @dataclass
 class Row:
-    """Per-iteration medians [ms] of one configuration, and the ROS run's checks."""
+    """Per-iteration medians [ms] of one configuration, and the ROS runs' checks.
+
+    With ``repeats`` > 1 the in-process and ROS loops alternate (in-process, ROS, in-process,
+    ROS, ..., in-process) and each ROS run is set against the mean of the two in-process runs
+    around it: ``added_runs_ms`` holds one such difference per ROS run and ``added_ms`` is their
+    median. On a shared machine whose speed drifts by tens of percent within minutes, that
+    pairing is what keeps the difference from measuring the drift."""
 
     size: tuple
     source: str
     transport: str
-    inprocess_ms: float
-    ros_ms: float
+    inprocess_ms: float  # median over the in-process runs of each run's median
+    ros_ms: float  # the same over the ROS runs
     inprocess_p90_ms: float
     ros_p90_ms: float
     #: CPU time per iteration [ms], mean over the timed iterations: the in-process loop's
@@ -70,15 +77,17 @@ class Row:
     iterations: int
     ros_iterations: int
     sockets: int  # UDP/TCP sockets seen in the sim and servo processes (all loopback)
+    added_runs_ms: list = field(default_factory=list)  # per ROS run: ROS - in-process around it
+    added_cpu_runs_ms: list = field(default_factory=list)
     notes: list = field(default_factory=list)
 
     @property
     def added_ms(self) -> float:
-        return self.ros_ms - self.inprocess_ms
+        return float(np.median(self.added_runs_ms))
 
     @property
     def added_cpu_ms(self) -> float:
-        return self.ros_cpu_ms - self.inprocess_cpu_ms
+        return float(np.median(self.added_cpu_runs_ms))
 
 
 def _overrides(size, source, extra=()) -> list[str]:
@@ -159,7 +168,6 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
     sim = None
     try:
         rclpy = network.import_rclpy()
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from std_msgs.msg import String
 
@@ -167,7 +175,8 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
 
         context = network.new_context(domain)
         node = rclpy.create_node(f"vsrl_bench_{domain}", context=context)
-        executor = SingleThreadedExecutor(context=context)
+        # The nodes' executor: this third participant's own wake-ups share the two cores.
+        executor = network.executor(context)
         executor.add_node(node)
         def on_status(msg):
             stamps.append(time.perf_counter())
@@ -231,48 +240,70 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
     return np.diff(stamps[:iterations]), np.asarray(cpu[:iterations]), checked, out
 
 
-def measure(task: Path, size, source: str, transports, iterations: int, seed: int) -> list[Row]:
-    """One row per transport. The in-process loop runs before and after the ROS runs and its
-    two medians are averaged: on a shared machine the load drifts between runs."""
+def measure(task: Path, size, source: str, transports, iterations: int, seed: int,
+            repeats: int = 1) -> list[Row]:
+    """One row per transport, from ``repeats`` ROS runs each, alternated with ``repeats`` + 1
+    in-process runs (see :class:`Row` for how they are paired)."""
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
     overrides = _overrides(size, source)
     ms = lambda t, q: 1e3 * float(np.percentile(t[WARMUP:], q))
     # CPU per iteration from the row after the warm-up to the last one
     cpu_ms = lambda c: 1e3 * float(c[-1] - c[WARMUP]) / (len(c) - 1 - WARMUP)
-    t_before, c_before, result = inprocess_loop(task, overrides, seed, iterations)
-    ros = [(transport, *ros_loop(task, overrides, seed, iterations, transport))
-           for transport in transports]
-    t_after, c_after, _ = inprocess_loop(task, overrides, seed, iterations)
-    if min(len(t_before), *(len(t) for _, t, _, _, _ in ros)) <= WARMUP:
+    inproc = [inprocess_loop(task, overrides, seed, iterations)]
+    result = inproc[0][2]
+    ros = {transport: [] for transport in transports}  # transport -> [(times, cpu, sockets, out)]
+    for _ in range(repeats):
+        for transport in transports:
+            ros[transport].append(ros_loop(task, overrides, seed, iterations, transport))
+        inproc.append(inprocess_loop(task, overrides, seed, iterations))
+    if min(len(t) for t, _, _ in inproc) <= WARMUP or min(
+            len(run[0]) for runs in ros.values() for run in runs) <= WARMUP:
         raise RuntimeError(f"too few iterations to time ({iterations}; {WARMUP} are warm-up)")
+    in_ms = [ms(t, 50) for t, _, _ in inproc]
+    in_cpu = [cpu_ms(c) for _, c, _ in inproc]
     rows = []
-    for transport, t_ros, c_ros, sockets, out in ros:
-        summary = json.loads((out / "summary.json").read_text())
+    for transport, runs in ros.items():
         notes = []
-        if summary["status"] != result.status or abs(summary["iterations"] - result.iterations) > 1:
-            notes.append(f"ROS ended {summary['status']} after {summary['iterations']}, "
-                         f"in-process {result.status} after {result.iterations}")
+        for _, _, _, out in runs:
+            summary = json.loads((out / "summary.json").read_text())
+            if summary["status"] != result.status or abs(summary["iterations"] - result.iterations) > 1:
+                notes.append(f"ROS ended {summary['status']} after {summary['iterations']}, "
+                             f"in-process {result.status} after {result.iterations}")
+        added = [ms(t, 50) - (in_ms[i] + in_ms[i + 1]) / 2 for i, (t, _, _, _) in enumerate(runs)]
+        added_cpu = [cpu_ms(c) - (in_cpu[i] + in_cpu[i + 1]) / 2
+                     for i, (_, c, _, _) in enumerate(runs)]
         rows.append(Row(size=tuple(size), source=source, transport=transport,
-                        inprocess_ms=(ms(t_before, 50) + ms(t_after, 50)) / 2, ros_ms=ms(t_ros, 50),
-                        inprocess_p90_ms=max(ms(t_before, 90), ms(t_after, 90)),
-                        ros_p90_ms=ms(t_ros, 90),
-                        inprocess_cpu_ms=(cpu_ms(c_before) + cpu_ms(c_after)) / 2,
-                        ros_cpu_ms=cpu_ms(c_ros), iterations=len(t_before) - WARMUP,
-                        ros_iterations=len(t_ros) - WARMUP, sockets=sockets, notes=notes))
+                        inprocess_ms=float(np.median(in_ms)),
+                        ros_ms=float(np.median([ms(t, 50) for t, _, _, _ in runs])),
+                        inprocess_p90_ms=float(np.median([ms(t, 90) for t, _, _ in inproc])),
+                        ros_p90_ms=float(np.median([ms(t, 90) for t, _, _, _ in runs])),
+                        inprocess_cpu_ms=float(np.median(in_cpu)),
+                        ros_cpu_ms=float(np.median([cpu_ms(c) for _, c, _, _ in runs])),
+                        iterations=len(inproc[0][0]) - WARMUP,
+                        ros_iterations=len(runs[0][0]) - WARMUP,
+                        sockets=max(run[2] for run in runs), added_runs_ms=added,
+                        added_cpu_runs_ms=added_cpu, notes=notes))
     return rows
+
+
+def _spread(values) -> str:
+    return f"{min(values):.2f}-{max(values):.2f}" if len(values) > 1 else "-"
 
 
 def format_rows(rows: list[Row]) -> str:
     lines = [(f"{'size':>9} {'features':>8} {'transport':>9} {'in-process':>10} {'ROS':>8} "
               f"{'added':>8} {'in p90':>8} {'ROS p90':>8} {'in CPU':>7} {'ROS CPU':>7} "
-              f"{'added':>7} {'timed':>6} {'sockets':>7}"),
+              f"{'added':>7} {'timed':>6} {'sockets':>7} {'added per run':>13}"),
              f"{'':>9} {'':>8} {'':>9} {'ms':>10} {'ms':>8} {'ms':>8} {'ms':>8} {'ms':>8} "
-             f"{'ms':>7} {'ms':>7} {'CPU ms':>7}"]
+             f"{'ms':>7} {'ms':>7} {'CPU ms':>7} {'':>6} {'':>7} {'min-max ms':>13}"]
     for r in rows:
         lines.append(f"{r.size[0]:>4} x {r.size[1]:<3} {r.source:>8} {r.transport:>9} "
                      f"{r.inprocess_ms:>10.2f} {r.ros_ms:>8.2f} {r.added_ms:>8.2f} "
                      f"{r.inprocess_p90_ms:>8.2f} {r.ros_p90_ms:>8.2f} {r.inprocess_cpu_ms:>7.2f} "
                      f"{r.ros_cpu_ms:>7.2f} {r.added_cpu_ms:>7.2f} {r.ros_iterations:>6} "
-                     f"{r.sockets:>7}" + ("  " + "; ".join(r.notes) if r.notes else ""))
+                     f"{r.sockets:>7} {_spread(r.added_runs_ms):>13}"
+                     + ("  " + "; ".join(r.notes) if r.notes else ""))
     return "\n".join(lines)
 
 
@@ -358,6 +389,9 @@ def parse_args(argv):
     p.add_argument("--sizes", default="640x480,177x144")
     p.add_argument("--sources", default="pixels,exact", help="features.source values")
     p.add_argument("--transports", default="shm,udp")
+    p.add_argument("--repeats", type=int, default=1,
+                   help="ROS runs per row, alternated with in-process runs (added = the median "
+                        "of each ROS run minus the in-process runs around it)")
     p.add_argument("--side-by-side", type=Path, metavar="PNG",
                    help="instead: draw vsrl.run and the ROS pair side by side (IBVS 6.1.1 exact and "
                         "rendered, hybrid 6.3 exact) into this PNG")
@@ -375,18 +409,24 @@ def main(argv=None) -> int:
         return 0
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     rows = []
+    if args.repeats < 1:
+        print(f"error: --repeats must be >= 1, got {args.repeats}", file=sys.stderr)
+        return 2
     print(f"ros bench: {args.task.name}, IBVS, {args.iterations} iterations per loop "
-          f"({WARMUP} warm-up not timed), seed {args.seed}\nmachine: {machine()}")
+          f"({WARMUP} warm-up not timed), {args.repeats} ROS run(s) per row, seed {args.seed}"
+          f"\nmachine: {machine()}")
     for source in args.sources.split(","):
         for size in sizes:
             new = measure(args.task, size, source, args.transports.split(","), args.iterations,
-                          args.seed)
+                          args.seed, args.repeats)
             rows += new
             print("\n".join(format_rows(new).splitlines()[2:]), flush=True)
     print()
     print(format_rows(rows))
-    print("added = ROS median - in-process median (wall time); added CPU = the same with the CPU "
-          "time per iteration (sim + servo processes); target <= 3 ms at 640 x 480")
+    print("added = ROS median - in-process median (wall time; with --repeats, the median over "
+          "the ROS runs of each minus the in-process runs before and after it); added CPU = the "
+          "same with the CPU time per iteration (sim + servo processes); target <= 3 ms at "
+          "640 x 480")
     if args.json:
         args.json.write_text(json.dumps([{**r.__dict__, "added_ms": r.added_ms,
                                           "added_cpu_ms": r.added_cpu_ms} for r in rows],

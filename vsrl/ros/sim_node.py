@@ -265,14 +265,13 @@ class SimNode:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def publish(self, snap: Snapshot) -> None:
+        """One observation's messages. The image goes first, then the joint states (a servo
+        waits for both, by stamp): the servo takes the image on the other core while this
+        process publishes the rest, as a camera driver publishes its image before its
+        camera_info. Building the pose message waits until the image is out."""
         m, p, t = self._msgs, self.params, self._seconds(snap)
-        # /clock is volatile (a late subscriber gets no old ticks anyway): sent to subscribers only
-        if self.pub_clock is not None and self.pub_clock.get_subscription_count():
-            self.pub_clock.publish(self._Clock(clock=m.stamp(t)))
-        pose = m.transform_msg(snap.world_camera, p["world_frame"], p["optical_frame"], t)
-        self.pub_pose.publish(pose)
-        if self.pub_tf is not None:
-            self.pub_tf.publish(self._TFMessage(transforms=[pose]))
+        self._image = m.image_msg(snap.image, p["optical_frame"], t, p["encoding"], reuse=self._image)
+        self.pub_image.publish(self._image)
         if self.pub_joints is not None:
             self.pub_joints.publish(self._JointState(
                 header=m.header("", t), name=list(snap.joint_names),
@@ -282,11 +281,15 @@ class SimNode:
             self._info = m.camera_info_msg(env.intrinsics, env.lens, p["optical_frame"], t)
         self._info.header = m.header(p["optical_frame"], t)
         self.pub_info.publish(self._info)
+        pose = m.transform_msg(snap.world_camera, p["world_frame"], p["optical_frame"], t)
+        self.pub_pose.publish(pose)
+        # /tf and /clock are volatile (a late subscriber gets no old sample anyway): sent only
+        # while something subscribes.
+        if self.pub_tf is not None and self.pub_tf.get_subscription_count():
+            self.pub_tf.publish(self._TFMessage(transforms=[pose]))
+        if self.pub_clock is not None and self.pub_clock.get_subscription_count():
+            self.pub_clock.publish(self._Clock(clock=m.stamp(t)))
         self.pub_status.publish(self._String(data=f"{snap.status} {snap.iteration}"))
-        # The image last: a lockstep client that waits for it has every other message of the
-        # iteration already on its way (same publisher order per topic is all DDS promises).
-        self._image = m.image_msg(snap.image, p["optical_frame"], t, p["encoding"], reuse=self._image)
-        self.pub_image.publish(self._image)
         self.published += 1
 
 
