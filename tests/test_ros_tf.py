@@ -145,8 +145,10 @@ def test_missing_compiler_and_build_package_exit_2_naming_them(monkeypatch, caps
 def test_failed_configure_prints_the_log_tail_and_keeps_the_log(monkeypatch, tmp_path, capsys):
     """A package whose CMakeLists fails at once: exit 1, the error in the printed tail, the log
     kept where the message says."""
-    if build_interfaces.shutil.which("cmake") is None:
-        pytest.skip("no cmake")
+    try:
+        build_interfaces.find_tools()
+    except build_interfaces.Missing as missing:
+        pytest.skip(str(missing))
     (tmp_path / "CMakeLists.txt").write_text(
         'cmake_minimum_required(VERSION 3.16)\nmessage(FATAL_ERROR "vsrl test: stop here")\n')
     monkeypatch.setattr(build_interfaces, "PACKAGE", tmp_path)
