@@ -140,8 +140,8 @@ def _domain_id() -> int:
 def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
              transport: str = "shm", out: Path | None = None, timeout: float = 300.0):
     """The sim and servo nodes in two processes, lockstep, for ``iterations`` iterations:
-    (per-iteration times [s], CPU seconds of sim + servo at each status, number of sockets
-    checked, the servo's output folder)."""
+    (per-iteration times [s], CPU seconds of sim + servo at the statuses WARMUP and
+    iterations - 1 (NaN at the others), number of sockets checked, the servo's output folder)."""
     from vsrl.ros import network
     from vsrl.util.sockets import sockets_of, violations
 
@@ -180,10 +180,14 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
         executor.add_node(node)
         def on_status(msg):
             stamps.append(time.perf_counter())
-            try:
-                cpu.append(cpu_seconds(servo.pid) + cpu_seconds(sim.pid))
-            except (FileNotFoundError, ProcessLookupError):  # a node ended: the run is over
-                cpu.append(float("nan"))
+            # The CPU clocks only where the timing starts and ends (the rows between are NaN):
+            # reading /proc at every row was this process's own share of the two cores.
+            cpu.append(float("nan"))
+            if len(stamps) - 1 in (WARMUP, iterations - 1):
+                try:
+                    cpu[-1] = cpu_seconds(servo.pid) + cpu_seconds(sim.pid)
+                except (FileNotFoundError, ProcessLookupError):  # a node ended: run over
+                    pass
 
         sub = node.create_subscription(
             String, STATUS, on_status, QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))

@@ -212,7 +212,8 @@ class SimNode:
         self.timer = (self.node.create_timer(robot.control_dt, self._on_tick)
                       if self.mode == "realtime" else None)
         self.published = 0
-        self._info = self._image = None  # messages reused from one iteration to the next
+        # messages reused from one iteration to the next
+        self._info = self._image = self._joints = None
         self.publish(robot.reset())
         self.node.get_logger().info(
             f"vsrl sim up ({self.mode}): images on {p['image_topic']}, twists on {p['command_topic']}")
@@ -265,24 +266,28 @@ class SimNode:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def publish(self, snap: Snapshot) -> None:
-        """One observation's messages. The image goes first, then the joint states (a servo
-        waits for both, by stamp): the servo takes the image on the other core while this
-        process publishes the rest, as a camera driver publishes its image before its
-        camera_info. Building the pose message waits until the image is out."""
+        """One observation's messages: first what a servo waits for, by stamp, before it
+        computes (the joint states, the camera pose, the image last of them), then the rest
+        (camera_info, /tf, /clock, status), which this process publishes while the servo
+        measures the image on the other core. A servo takes the latest camera_info, as
+        image_transport's camera subscribers tolerate an image before its info."""
         m, p, t = self._msgs, self.params, self._seconds(snap)
+        if self.pub_joints is not None:
+            if self._joints is None:  # the names do not change
+                self._joints = self._JointState(name=list(snap.joint_names))
+            self._joints.header = m.header("", t)
+            self._joints.position = snap.joint_positions.tolist()
+            self._joints.velocity = snap.joint_velocities.tolist()
+            self.pub_joints.publish(self._joints)
+        pose = m.transform_msg(snap.world_camera, p["world_frame"], p["optical_frame"], t)
+        self.pub_pose.publish(pose)
         self._image = m.image_msg(snap.image, p["optical_frame"], t, p["encoding"], reuse=self._image)
         self.pub_image.publish(self._image)
-        if self.pub_joints is not None:
-            self.pub_joints.publish(self._JointState(
-                header=m.header("", t), name=list(snap.joint_names),
-                position=snap.joint_positions.tolist(), velocity=snap.joint_velocities.tolist()))
         if self._info is None:  # the camera does not change: only the stamp is new
             env = self.robot.env
             self._info = m.camera_info_msg(env.intrinsics, env.lens, p["optical_frame"], t)
         self._info.header = m.header(p["optical_frame"], t)
         self.pub_info.publish(self._info)
-        pose = m.transform_msg(snap.world_camera, p["world_frame"], p["optical_frame"], t)
-        self.pub_pose.publish(pose)
         # /tf and /clock are volatile (a late subscriber gets no old sample anyway): sent only
         # while something subscribes.
         if self.pub_tf is not None and self.pub_tf.get_subscription_count():
