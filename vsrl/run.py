@@ -197,11 +197,8 @@ def run(cfg, args, out: Path, resume: dict | None = None) -> int:
     from vsrl.sim.assets import AssetError
     from vsrl.sim.plants import PlantError
 
-    from vsrl.util.allocator import keep_large_buffers
-
     # torch's worker threads fight llvmpipe's render threads: one is plenty here.
     torch.set_num_threads(1)
-    keep_large_buffers()  # each frame's buffers reused from the heap (vsrl/util/allocator.py)
     write_config(cfg, out, str(args.task))
     try:
         # A resumed run starts from the checkpoint's network: no rehearsal warm start.

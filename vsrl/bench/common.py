@@ -12,17 +12,14 @@ DEFAULT_TASK = REPO_ROOT / "tasks" / "6_3_hybrid.toml"
 
 
 def prepare_process(torch_threads: int = 1) -> None:
-    """The renderer's environment (``vsrl.sim`` sets MUJOCO_GL in one place), few torch
-    threads (torch's pool fights llvmpipe's render threads on a small machine: one thread
-    cut a full iteration from 12.5 to 8 ms) and large buffers from the heap, as ``vsrl.run``
-    and the ``vsrl ros`` commands set them (vsrl/util/allocator.py)."""
+    """The renderer's environment (``vsrl.sim`` sets MUJOCO_GL in one place), and few torch
+    threads: torch's pool fights llvmpipe's render threads on a small machine (one thread
+    cut a full iteration from 12.5 to 8 ms)."""
     import torch
 
     import vsrl.sim  # noqa: F401
-    from vsrl.util.allocator import keep_large_buffers
 
     torch.set_num_threads(int(torch_threads))
-    keep_large_buffers()
 
 
 def load_task(path: Path, overrides: list[str]):

@@ -38,16 +38,14 @@ _COMMIT = None  # the code this process imported (`code_commit`)
 
 def init_process() -> None:
     """Per-process set-up: one torch thread (torch's pool fights the llvmpipe renderer's
-    threads), large buffers from the heap (vsrl/util/allocator.py) and the rehearsal memory (points that share a seed and a start share
+    threads) and the rehearsal memory (points that share a seed and a start share
     their warm start, `vsrl.control.rehearsal.remember_rehearsals`). EGL rendering is chosen by
     ``vsrl.sim`` on import."""
     import torch
 
     from vsrl.control import rehearsal
-    from vsrl.util.allocator import keep_large_buffers
 
     torch.set_num_threads(1)
-    keep_large_buffers()  # each frame's buffers reused from the heap (vsrl/util/allocator.py)
     if not rehearsal.remembering():
         rehearsal.remember_rehearsals()
 

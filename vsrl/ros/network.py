@@ -186,14 +186,10 @@ def start_process(node_name: str, ros_args: list, network: bool = False,
                   domain_id: int | None = None):
     """A vsrl ROS command's start: SIGINT and SIGTERM only recorded (the command's loop ends on
     them, then it stops its node and rclpy itself), then rclpy initialised with the loopback
-    profile in force (:func:`init`) and without rclpy's own signal handlers; large buffers
-    kept in the heap (:func:`vsrl.util.allocator.keep_large_buffers`). Returns (rclpy, the
-    list the signals are appended to)."""
+    profile in force (:func:`init`) and without rclpy's own signal handlers. Returns (rclpy,
+    the list the signals are appended to)."""
     import signal
 
-    from vsrl.util.allocator import keep_large_buffers
-
-    keep_large_buffers()  # every frame's image buffers from the heap (vsrl/util/allocator.py)
     stop: list = []
 
     def on_signal(signum, frame):
@@ -213,9 +209,9 @@ def start_process(node_name: str, ros_args: list, network: bool = False,
 def executor(context=None):
     """The executor the vsrl nodes spin on: rclpy's EventsExecutor (its callbacks dispatched from
     C++ as events arrive) where this rclpy has it and stderr is a real file, else the
-    SingleThreadedExecutor. Per lockstep
-    iteration the Python executor's wait-set rebuild and polling cost milliseconds of CPU on
-    these machines (docs/bench/ros.md); both spin with ``spin_once(timeout_sec=...)``.
+    SingleThreadedExecutor. Per lockstep iteration the Python executor's wait-set rebuild and
+    polling cost milliseconds of CPU on these machines (docs/bench/ros.md); both spin with
+    ``spin_once(timeout_sec=...)``.
     Call only after :func:`init` or :func:`new_context`."""
     import io
 
