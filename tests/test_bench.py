@@ -153,3 +153,11 @@ def test_ros_bench_sets_each_ros_run_against_the_in_process_runs_around_it(tmp_p
     assert "3.00-3.00" in ros_loop.format_rows([row])
     with pytest.raises(ValueError, match="repeats"):
         ros_loop.measure(ros_loop.TASK, (640, 480), "pixels", ["shm"], n, 0, repeats=0)
+
+
+def test_ros_bench_refuses_a_bad_setting_before_running_anything(capsys):
+    from vsrl.bench import ros_loop
+
+    assert ros_loop.main(["--set", "depth.mod=1", "--sizes", "177x144"]) == 2
+    assert "did you mean depth.mode?" in capsys.readouterr().err
+    assert ros_loop.main(["--repeats", "0"]) == 2

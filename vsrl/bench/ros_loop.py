@@ -245,12 +245,13 @@ def ros_loop(task: Path, overrides: list[str], seed: int, iterations: int,
 
 
 def measure(task: Path, size, source: str, transports, iterations: int, seed: int,
-            repeats: int = 1) -> list[Row]:
+            repeats: int = 1, settings=()) -> list[Row]:
     """One row per transport, from ``repeats`` ROS runs each, alternated with ``repeats`` + 1
-    in-process runs (see :class:`Row` for how they are paired)."""
+    in-process runs (see :class:`Row` for how they are paired). ``settings``: further
+    ``KEY=VALUE`` overrides for both loops (e.g. ``depth.mode="pnp"``, as on a real camera)."""
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
-    overrides = _overrides(size, source)
+    overrides = _overrides(size, source, settings)
     ms = lambda t, q: 1e3 * float(np.percentile(t[WARMUP:], q))
     # CPU per iteration from the row after the warm-up to the last one
     cpu_ms = lambda c: 1e3 * float(c[-1] - c[WARMUP]) / (len(c) - 1 - WARMUP)
@@ -393,6 +394,9 @@ def parse_args(argv):
     p.add_argument("--sizes", default="640x480,177x144")
     p.add_argument("--sources", default="pixels,exact", help="features.source values")
     p.add_argument("--transports", default="shm,udp")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+                   help="a config override for both loops (repeatable), e.g. depth.mode=\"pnp\" "
+                        "to time a servo that needs no true pose from the sim")
     p.add_argument("--repeats", type=int, default=1,
                    help="ROS runs per row, alternated with in-process runs (added = the median "
                         "of each ROS run minus the in-process runs around it)")
@@ -412,17 +416,26 @@ def main(argv=None) -> int:
         print(f"figure: {args.side_by_side}")
         return 0
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
+    from vsrl.servo.config import ConfigError
+
+    try:  # a bad --set is told before any loop runs
+        for source in args.sources.split(","):
+            load_task(args.task, _overrides(sizes[0], source, args.settings))
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     rows = []
     if args.repeats < 1:
         print(f"error: --repeats must be >= 1, got {args.repeats}", file=sys.stderr)
         return 2
     print(f"ros bench: {args.task.name}, IBVS, {args.iterations} iterations per loop "
           f"({WARMUP} warm-up not timed), {args.repeats} ROS run(s) per row, seed {args.seed}"
+          + (f", settings {' '.join(args.settings)}" if args.settings else "") +
           f"\nmachine: {machine()}")
     for source in args.sources.split(","):
         for size in sizes:
             new = measure(args.task, size, source, args.transports.split(","), args.iterations,
-                          args.seed, args.repeats)
+                          args.seed, args.repeats, args.settings)
             rows += new
             print("\n".join(format_rows(new).splitlines()[2:]), flush=True)
     print()
