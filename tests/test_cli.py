@@ -53,7 +53,7 @@ def test_short_run_writes_every_output(tmp_path):
     assert resolved.disturbances.noise_sigma_px == 2.0 and resolved.run.seed == 4
 
 
-@pytest.mark.parametrize("text,key", [
+BAD_CONFIGS = [
     ("[scene]\nwidht = 640\n", "scene.widht"),
     ("[ibvs]\nlam = nan\n", "ibvs.lam"),
     ("[controller]\ntolerance_px = 0.0\n", "controller.tolerance_px"),
@@ -63,14 +63,29 @@ def test_short_run_writes_every_output(tmp_path):
     ("[depth]\nconstant_m = inf\n", "depth.constant_m"),
     ("[rl]\narea1_cells = [40, 3]\n", "rl.area1_cells"),
     ("[scene]\nwidth = 4000\nheight = 3000\n", "exceeds"),
-])
-def test_bad_configs_exit_2_with_the_key_and_no_traceback(tmp_path, text, key):
+]
+
+
+def test_a_bad_config_exits_2_from_the_command_line_with_no_traceback(tmp_path):
+    text, key = BAD_CONFIGS[0]
     path = write(tmp_path, text)
     proc = subprocess.run([sys.executable, "-m", "vsrl.run", str(path), "--out", str(tmp_path / "o"),
                            "--quiet"], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert proc.returncode == 2, proc.stderr
     assert key in proc.stderr and str(path) in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+# The rest through vsrl.run's main in this process: a fresh interpreter per case cost ~3.5 s of
+# imports each, for the same code path as the case above.
+@pytest.mark.parametrize("text,key", BAD_CONFIGS)
+def test_bad_configs_exit_2_with_the_key_and_no_traceback(tmp_path, capsys, text, key):
+    path = write(tmp_path, text)
+    assert runner.main([str(path), "--out", str(tmp_path / "o"), "--quiet"]) == runner.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert key in err and str(path) in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
 
 
 def test_missing_file_and_bad_override_exit_2(tmp_path, capsys):
