@@ -6,15 +6,13 @@ generous deadline) for each state, never for a given time."""
 
 from __future__ import annotations
 
-import signal
 
 import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
 
-from loopback_sockets import violations
-from test_ros_sim import start_sim
+from test_ros_sim import running_sim, stop_sim
 
 
 #: rad/s: "zero" joint velocity. MuJoCo's velocity servos bring qvel to ~1e-17 within two
@@ -23,9 +21,8 @@ REST = 1e-6
 
 
 def test_a_stale_command_halts_the_joints():
-    proc, client = start_sim("--mode", "realtime", "--set", "scene.control_dt=0.1",
-                             "--command-timeout", "0.3")
-    try:
+    with running_sim("--mode", "realtime", "--set", "scene.control_dt=0.1",
+                     "--command-timeout", "0.3") as (proc, client):
         client.spin_until(client.counts_reach(1))
 
         def joints_moving():
@@ -45,15 +42,7 @@ def test_a_stale_command_halts_the_joints():
         client.spin_until(lambda: len(client.got["joints"]) >= still + 3)  # and it stays so
         after = [float(np.abs(m.velocity).max()) for m in client.got["joints"][still:]]
         assert all(v < REST for v in after), after
-        assert violations(proc.pid) == []
-        proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=60)
-        assert proc.returncode == 0, out
+        out = stop_sim(proc)
         # one warning per halt (a loaded machine may delay a send past the timeout once more)
         assert out.count("halting the camera") >= 1, out
         assert "Traceback" not in out, out
-    finally:
-        client.close()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()

@@ -9,6 +9,7 @@ sockets (loopback only) and SIGTERM (exit 0).
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import subprocess
 import sys
@@ -138,9 +139,11 @@ def start_sim(*options: str):
     return proc, client
 
 
-@pytest.fixture(scope="module")
-def sim():
-    proc, client = start_sim()
+@contextlib.contextmanager
+def running_sim(*options: str):
+    """:func:`start_sim`'s (process, client); on leaving, the client closed and the process
+    killed if it is still up."""
+    proc, client = start_sim(*options)
     try:
         yield proc, client
     finally:
@@ -148,6 +151,22 @@ def sim():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def stop_sim(proc) -> str:
+    """Check that every socket of the running sim is on loopback, end it with SIGTERM and
+    return its output (it must exit 0)."""
+    assert violations(proc.pid) == []
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out
+    return out
+
+
+@pytest.fixture(scope="module")
+def sim():
+    with running_sim() as pair:
+        yield pair
 
 
 def test_lockstep_twists_reproduce_servo_env(sim):
@@ -217,10 +236,7 @@ def test_refused_command_is_a_zero_twist_and_reset_returns_to_start(sim):
 def test_sigterm_ends_the_sim_cleanly(sim):
     proc, client = sim
     client.spin_until(client.counts_reach(1))
-    assert violations(proc.pid) == []
-    proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 0, out
+    out = stop_sim(proc)
     assert "stopping on SIGTERM" in out and "Traceback" not in out, out
 
 
@@ -230,9 +246,8 @@ def test_realtime_holds_commands_and_halts_when_they_stop():
     client sends until it sees motion, then waits until the camera rests.)"""
     from vsrl.ros import messages
 
-    proc, client = start_sim("--mode", "realtime", "--set", "scene.control_dt=0.1",
-                             "--command-timeout", "0.3", "--encoding", "mono8")
-    try:
+    with running_sim("--mode", "realtime", "--set", "scene.control_dt=0.1",
+                     "--command-timeout", "0.3", "--encoding", "mono8") as (proc, client):
         client.spin_until(client.counts_reach(1))
         start = messages.transform_matrix(client.got["pose"][0])
 
@@ -248,16 +263,8 @@ def test_realtime_holds_commands_and_halts_when_they_stop():
 
         client.spin_until(resting)
         assert client.got["image"][-1].encoding == "mono8"
-        assert violations(proc.pid) == []
-        proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=60)
-        assert proc.returncode == 0, out
+        out = stop_sim(proc)
         assert "halting the camera" in out, out
-    finally:
-        client.close()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 @pytest.mark.parametrize("key, value", [("controller.no_such_key", "1"), ("scene.width", "-3")])

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import fnmatch
-import signal
 import time
 import tomllib
 from pathlib import Path
@@ -20,8 +19,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from loopback_sockets import violations
-from test_ros_sim import ROOT, start_sim
+from test_ros_sim import ROOT, running_sim, stop_sim
 
 from vsrl.ros import build_interfaces, topics
 
@@ -68,8 +66,8 @@ def test_sim_publishes_the_camera_pose_on_tf():
     TFMessage = tf_message()
     from vsrl.ros import messages
 
-    proc, client = start_sim()  # 6.3's IBVS task, exact features (test_ros_sim.OVERRIDES)
-    try:
+    # 6.3's IBVS task, exact features (test_ros_sim.OVERRIDES)
+    with running_sim() as (proc, client):
         got_tf = []
         tf_sub = client.node.create_subscription(TFMessage, topics.TF, got_tf.append, 10)
         client.spin_until(client.counts_reach(1))
@@ -95,15 +93,7 @@ def test_sim_publishes_the_camera_pose_on_tf():
         (info,) = client.node.get_publishers_info_by_topic(topics.TF)
         assert info.topic_type == "tf2_msgs/msg/TFMessage"
         assert str(info.topic_type_hash) == build_interfaces.TYPE_HASH
-        assert violations(proc.pid) == []
-        proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=60)
-        assert proc.returncode == 0, out
-    finally:
-        client.close()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        stop_sim(proc)
 
 
 def test_nothing_to_do_when_tf2_msgs_imports(monkeypatch, capsys):
