@@ -12,8 +12,9 @@ Two loops of the same task, seed and image size, in one run:
   publishes after each twist) seen by this process, a third, passive participant.
 
 Added per iteration = median ROS - median in-process [ms]; with ``--repeats N`` the loops
-alternate and each ROS run is set against the in-process runs before and after it (Row). Every UDP/TCP socket of the sim and
-servo processes is read from /proc while they run and must be on 127.0.0.1 / ::1.
+alternate and each ROS run is set against the in-process runs before and after it (Row). Every
+UDP/TCP socket of the sim and servo processes is read from /proc while they run and must be on
+127.0.0.1 / ::1.
 
 Transports: ``shm`` is the project's loopback profile (vsrl/ros/fastdds_loopback.xml: Fast DDS's
 shared-memory transport, segments in /dev/shm and no sockets of its own, with UDPv4 on 127.0.0.1
@@ -267,6 +268,7 @@ def measure(task: Path, size, source: str, transports, iterations: int, seed: in
         raise RuntimeError(f"too few iterations to time ({iterations}; {WARMUP} are warm-up)")
     in_ms = [ms(t, 50) for t, _, _ in inproc]
     in_cpu = [cpu_ms(c) for _, c, _ in inproc]
+    around = lambda values, i: (values[i] + values[i + 1]) / 2  # the in-process runs around run i
     rows = []
     for transport, runs in ros.items():
         notes = []
@@ -275,20 +277,20 @@ def measure(task: Path, size, source: str, transports, iterations: int, seed: in
             if summary["status"] != result.status or abs(summary["iterations"] - result.iterations) > 1:
                 notes.append(f"ROS ended {summary['status']} after {summary['iterations']}, "
                              f"in-process {result.status} after {result.iterations}")
-        added = [ms(t, 50) - (in_ms[i] + in_ms[i + 1]) / 2 for i, (t, _, _, _) in enumerate(runs)]
-        added_cpu = [cpu_ms(c) - (in_cpu[i] + in_cpu[i + 1]) / 2
-                     for i, (_, c, _, _) in enumerate(runs)]
+        ros_ms = [ms(t, 50) for t, _, _, _ in runs]
+        ros_cpu = [cpu_ms(c) for _, c, _, _ in runs]
         rows.append(Row(size=tuple(size), source=source, transport=transport,
-                        inprocess_ms=float(np.median(in_ms)),
-                        ros_ms=float(np.median([ms(t, 50) for t, _, _, _ in runs])),
+                        inprocess_ms=float(np.median(in_ms)), ros_ms=float(np.median(ros_ms)),
                         inprocess_p90_ms=float(np.median([ms(t, 90) for t, _, _ in inproc])),
                         ros_p90_ms=float(np.median([ms(t, 90) for t, _, _, _ in runs])),
                         inprocess_cpu_ms=float(np.median(in_cpu)),
-                        ros_cpu_ms=float(np.median([cpu_ms(c) for _, c, _, _ in runs])),
+                        ros_cpu_ms=float(np.median(ros_cpu)),
                         iterations=len(inproc[0][0]) - WARMUP,
                         ros_iterations=len(runs[0][0]) - WARMUP,
-                        sockets=max(run[2] for run in runs), added_runs_ms=added,
-                        added_cpu_runs_ms=added_cpu, notes=notes))
+                        sockets=max(run[2] for run in runs),
+                        added_runs_ms=[v - around(in_ms, i) for i, v in enumerate(ros_ms)],
+                        added_cpu_runs_ms=[v - around(in_cpu, i) for i, v in enumerate(ros_cpu)],
+                        notes=notes))
     return rows
 
 
@@ -416,6 +418,9 @@ def main(argv=None) -> int:
         print(f"figure: {args.side_by_side}")
         return 0
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
+    if args.repeats < 1:
+        print(f"error: --repeats must be >= 1, got {args.repeats}", file=sys.stderr)
+        return 2
     from vsrl.servo.config import ConfigError
 
     try:  # a bad --set is told before any loop runs
@@ -425,9 +430,6 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     rows = []
-    if args.repeats < 1:
-        print(f"error: --repeats must be >= 1, got {args.repeats}", file=sys.stderr)
-        return 2
     print(f"ros bench: {args.task.name}, IBVS, {args.iterations} iterations per loop "
           f"({WARMUP} warm-up not timed), {args.repeats} ROS run(s) per row, seed {args.seed}"
           + (f", settings {' '.join(args.settings)}" if args.settings else "") +

@@ -143,15 +143,19 @@ def cmake_commands(tools: dict[str, str], source: Path, build: Path, prefix: Pat
             ("install", [cmake, "--install", str(build)])]
 
 
+def _prepend(env: dict[str, str], key: str, *folders: str) -> None:
+    """Put ``folders`` first on the path list ``env[key]``, each once."""
+    old = [p for p in env.get(key, "").split(os.pathsep) if p]
+    env[key] = os.pathsep.join(dict.fromkeys([*folders, *old]))
+
+
 def build_environment(prefix: Path, environ=None) -> dict[str, str]:
     """The build's environment: this interpreter's bin first on PATH (the generators run its
     Python), and AMENT_PREFIX_PATH naming sys.prefix, where the ROS wheels put share/ and the
     ament resource index (without it rosidl finds no type support packages)."""
     env = dict(os.environ if environ is None else environ)
-    bin_dir = str(Path(sys.executable).parent)
-    env["PATH"] = os.pathsep.join([bin_dir] + [p for p in env.get("PATH", "").split(os.pathsep) if p])
-    ament = [str(prefix), sys.prefix] + [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(dict.fromkeys(ament))
+    _prepend(env, "PATH", str(Path(sys.executable).parent))
+    _prepend(env, "AMENT_PREFIX_PATH", str(prefix), sys.prefix)
     return env
 
 
@@ -161,10 +165,8 @@ def check_environment(prefix: Path, environ=None) -> dict[str, str]:
     env = dict(os.environ if environ is None else environ)
     if Path(prefix).resolve() != Path(sys.prefix).resolve():
         version = f"python{sys.version_info.major}.{sys.version_info.minor}"
-        extra = {"PYTHONPATH": str(Path(prefix) / "lib" / version / "site-packages"),
-                 "LD_LIBRARY_PATH": str(Path(prefix) / "lib")}
-        for key, value in extra.items():
-            env[key] = os.pathsep.join([value] + [p for p in env.get(key, "").split(os.pathsep) if p])
+        _prepend(env, "PYTHONPATH", str(Path(prefix) / "lib" / version / "site-packages"))
+        _prepend(env, "LD_LIBRARY_PATH", str(Path(prefix) / "lib"))
     return env
 
 
